@@ -246,6 +246,60 @@ def _nonideal_loop(config, plant, controller, t, z_r, dz_r, fault_steps, x_log, 
     return k, divergence
 
 
+def _compiled_ideal_args(controller: Controller, n_sig: int) -> tuple | None:
+    """(compiled loop, its kernel's arguments) when the controller offers its ideal loop compiled whole
+    (``compiled_loop()``, see tsfnn/_fastloop.py) and it is enabled, else None."""
+    from . import _fastloop
+
+    if not _fastloop.STATUS.enabled:
+        return None
+    offer = getattr(controller, "compiled_loop", None)
+    loop = offer() if offer is not None else None
+    if loop is None or n_sig != loop[1][4].size:
+        return None
+    return loop
+
+
+def _compiled_ideal_loop(compiled, plant, t, z_r, dz_r, fault_steps, every, u_max, lim, x, x_log, ddz_s,
+                         u_cmd_log, u_log, sig_log, coef_from, progress, report_every):
+    """The ideal loop in chunks of the compiled loop: faults and progress between chunks; returns (rows, divergence).
+
+    Chunks end at each fault row (the fault is applied in Python, then the coefficients are logged as below) and,
+    with ``progress``, every ``report_every`` rows.
+    """
+    from . import _fastloop
+
+    run, kernel_args = compiled
+    mj_args = _fastloop.arrays(plant)
+    n = t.size
+    state = np.zeros(3)  # u_prev, u, u_cmd
+    ends = sorted({k for k, _ in fault_steps} | set(range(report_every, n, report_every) if progress else ()) | {n})
+    next_fault = 0
+    k = 0
+    for end in ends:
+        while next_fault < len(fault_steps) and fault_steps[next_fault][0] == k:
+            plant.apply_fault(fault_steps[next_fault][1].factors)
+            next_fault += 1
+            if next_fault == len(fault_steps) or fault_steps[next_fault][0] != k:
+                coef_from.append((k, plant.coefficient_vector()))
+        if end <= k:
+            continue
+        k, code = run(*mj_args, t, z_r, dz_r, every, u_max, lim, k, end, x_log, ddz_s, u_cmd_log, u_log, sig_log,
+                      *kernel_args, x, state)
+        if code != _fastloop.DONE:
+            qpos, qvel = plant.data.qpos, plant.data.qvel
+            if code == _fastloop.STATE_LIMIT:
+                xk = (float(qpos[plant._ia]), float(qvel[plant._ia_v]), float(qpos[plant._iu]), float(qvel[plant._iu_v]))
+                return k, Divergence(float(t[k]), xk, f"|state| exceeds sim.divergence_limit = {lim:g}")
+            xk = tuple(float(v) for v in x)
+            if code == _fastloop.NAN_COMMAND:
+                return k, Divergence(float(t[k]), xk, "the controller returned NaN")
+            return k, Divergence(float(t[k]), xk, "MuJoCo reported a bad acceleration (mjWARN_BADQACC)")
+        if progress is not None and k < n:
+            progress(k / n)
+    return k, None
+
+
 def simulate(
     config: ExperimentConfig,
     *,
@@ -329,52 +383,59 @@ def simulate(
         nlim = -lim
         k = 0
         fault_k = fault_steps[0][0] if fault_steps else n  # the row of the next fault
-        for k in range(n):
-            if k == fault_k:
-                while next_fault < len(fault_steps) and fault_steps[next_fault][0] == k:
-                    plant.apply_fault(fault_steps[next_fault][1].factors)
-                    next_fault += 1
-                fault_k = fault_steps[next_fault][0] if next_fault < len(fault_steps) else n
-                coef = plant.coefficient_vector()
-                coef_from.append((k, coef))
-            qpos[ir] = z_r[k]
-            qvel[irv] = dz_r[k]
-            qp = qpos.tolist()  # Python floats: cheaper to compare and to pass on than numpy scalars
-            qv = qvel.tolist()
-            x0 = qp[ia]
-            x1 = qv[iav]
-            x2 = qp[iu]
-            x3 = qv[iuv]
-            if not (nlim <= x0 <= lim and nlim <= x1 <= lim and nlim <= x2 <= lim and nlim <= x3 <= lim):
-                divergence = Divergence(float(t[k]), (x0, x1, x2, x3), f"|state| exceeds sim.divergence_limit = {lim:g}")
-                break
-            if k % every == 0:
-                x[0] = x0
-                x[1] = x1
-                x[2] = x2
-                x[3] = x3
-                u_cmd = float(compute(float(t[k]), x, u_prev))
-                u = u_max if u_cmd > u_max else (-u_max if u_cmd < -u_max else u_cmd)
-                if u != u:  # NaN command
-                    divergence = Divergence(float(t[k]), tuple(float(v) for v in x), "the controller returned NaN")
-                    break
-                ctrl[0] = u
-                u_prev = u
-                held = slice(k, k + every)
-                u_cmd_log[held] = u_cmd
-                u_log[held] = u
-                if n_sig:
-                    sig_log[held] = controller.signals()
-                if badqacc.number:
-                    divergence = Divergence(float(t[k]), tuple(float(v) for v in x), "MuJoCo reported a bad acceleration (mjWARN_BADQACC)")
-                    break
-                if progress is not None and k % report_every < every:
-                    progress(k / n)
-            step(model, data)
-            x_log[k] = (x0, x1, x2, x3)
-            ddz_s[k] = sensordata[acc_z]
+        compiled = _compiled_ideal_args(controller, n_sig)
+        if compiled is not None:  # the same loop compiled whole (tsfnn._fastloop), bit for bit the same rows
+            k, divergence = _compiled_ideal_loop(
+                compiled, plant, t, z_r, dz_r, fault_steps, every, u_max, lim, x, x_log, ddz_s, u_cmd_log, u_log,
+                sig_log, coef_from, progress, report_every,
+            )
         else:
-            k = n
+            for k in range(n):
+                if k == fault_k:
+                    while next_fault < len(fault_steps) and fault_steps[next_fault][0] == k:
+                        plant.apply_fault(fault_steps[next_fault][1].factors)
+                        next_fault += 1
+                    fault_k = fault_steps[next_fault][0] if next_fault < len(fault_steps) else n
+                    coef = plant.coefficient_vector()
+                    coef_from.append((k, coef))
+                qpos[ir] = z_r[k]
+                qvel[irv] = dz_r[k]
+                qp = qpos.tolist()  # Python floats: cheaper to compare and to pass on than numpy scalars
+                qv = qvel.tolist()
+                x0 = qp[ia]
+                x1 = qv[iav]
+                x2 = qp[iu]
+                x3 = qv[iuv]
+                if not (nlim <= x0 <= lim and nlim <= x1 <= lim and nlim <= x2 <= lim and nlim <= x3 <= lim):
+                    divergence = Divergence(float(t[k]), (x0, x1, x2, x3), f"|state| exceeds sim.divergence_limit = {lim:g}")
+                    break
+                if k % every == 0:
+                    x[0] = x0
+                    x[1] = x1
+                    x[2] = x2
+                    x[3] = x3
+                    u_cmd = float(compute(float(t[k]), x, u_prev))
+                    u = u_max if u_cmd > u_max else (-u_max if u_cmd < -u_max else u_cmd)
+                    if u != u:  # NaN command
+                        divergence = Divergence(float(t[k]), tuple(float(v) for v in x), "the controller returned NaN")
+                        break
+                    ctrl[0] = u
+                    u_prev = u
+                    held = slice(k, k + every)
+                    u_cmd_log[held] = u_cmd
+                    u_log[held] = u
+                    if n_sig:
+                        sig_log[held] = controller.signals()
+                    if badqacc.number:
+                        divergence = Divergence(float(t[k]), tuple(float(v) for v in x), "MuJoCo reported a bad acceleration (mjWARN_BADQACC)")
+                        break
+                    if progress is not None and k % report_every < every:
+                        progress(k / n)
+                step(model, data)
+                x_log[k] = (x0, x1, x2, x3)
+                ddz_s[k] = sensordata[acc_z]
+            else:
+                k = n
         np.subtract(ddz_s[:k], g, out=ddz_s[:k])
         for (k0, c0), (k1, _) in zip(coef_from, coef_from[1:] + [(k, None)]):
             coef_log[k0:k1] = c0

@@ -654,6 +654,82 @@ def _grid_step_deferred(p, mu, Theta, Theta10, sig, pend, t, x, u_prev):
 grid_step_d = numba.njit(cache=True, nogil=True)(_grid_step_deferred) if numba is not None else _grid_step_deferred
 
 
+# The ideal closed loop compiled around the deferred kernel (issue 7, third round; see tsfnn/_fastloop.py).
+from .._fastloop import BAD_QACC as _LOOP_BAD_QACC  # noqa: E402
+from .._fastloop import DONE as _LOOP_DONE  # noqa: E402
+from .._fastloop import NAN_COMMAND as _LOOP_NAN  # noqa: E402
+from .._fastloop import STATE_LIMIT as _LOOP_STATE_LIMIT  # noqa: E402
+from .._fastloop import STATUS as _LOOP_STATUS  # noqa: E402
+
+
+def _closed_loop_d(ma, da, qpos, qvel, ctrl, sensordata, warning_number, i_badqacc, idx, t, z_r, dz_r, every, u_max,
+                    lim, k0, k1, x_log, ddz_s, u_cmd_log, u_log, sig_log, p, mu, Theta, Theta10, sig, pend, x, state):
+    """Rows k0 .. k1 - 1 of ``sim.simulate``'s ideal loop around :func:`grid_step_d`, compiled whole with MuJoCo's
+    ``mj_step`` (``tsfnn._fastloop`` binds it); returns (first row not done, code of ``tsfnn._fastloop``).
+
+    The first nine arguments are ``_fastloop.arrays(plant)``; ``idx`` = (ia, iav, iu, iuv, ir, irv, acc_z). ``state``
+    = (u_prev, u, u_cmd), carried between calls. ``p`` .. ``pend`` are those bound to ``compute``. It lives here, in
+    the kernel's file, because numba's disk cache is invalidated by its own source file only: a loop elsewhere would
+    keep running a stale copy of an edited kernel.
+    """
+    ia, iav, iu, iuv, ir, irv, acc_z = idx[0], idx[1], idx[2], idx[3], idx[4], idx[5], idx[6]
+    n = t.size
+    n_sig = sig.size
+    nlim = -lim
+    u_prev, u, u_cmd = state[0], state[1], state[2]
+    code = _LOOP_DONE
+    k = k0
+    while k < k1:
+        qpos[ir] = z_r[k]
+        qvel[irv] = dz_r[k]
+        x0 = qpos[ia]
+        x1 = qvel[iav]
+        x2 = qpos[iu]
+        x3 = qvel[iuv]
+        if not (nlim <= x0 <= lim and nlim <= x1 <= lim and nlim <= x2 <= lim and nlim <= x3 <= lim):
+            code = _LOOP_STATE_LIMIT
+            break
+        if k % every == 0:
+            x[0] = x0
+            x[1] = x1
+            x[2] = x2
+            x[3] = x3
+            u_cmd = grid_step_d(p, mu, Theta, Theta10, sig, pend, t[k], x, u_prev)
+            u = u_max if u_cmd > u_max else (-u_max if u_cmd < -u_max else u_cmd)
+            if u != u:
+                code = _LOOP_NAN
+                break
+            ctrl[0] = u
+            u_prev = u
+            end = min(k + every, n)
+            for r in range(k, end):
+                u_cmd_log[r] = u_cmd
+                u_log[r] = u
+                for j in range(n_sig):
+                    sig_log[r, j] = sig[j]
+            if warning_number[i_badqacc] != 0:
+                code = _LOOP_BAD_QACC
+                break
+        _mj_step(ma, da)
+        x_log[k, 0] = x0
+        x_log[k, 1] = x1
+        x_log[k, 2] = x2
+        x_log[k, 3] = x3
+        ddz_s[k] = sensordata[acc_z]
+        k += 1
+    state[0], state[1], state[2] = u_prev, u, u_cmd
+    return k, code
+
+
+
+if numba is not None and _LOOP_STATUS.available:
+    # A module global, not a closure cell: numba keys its disk cache on the code and on the closure's values.
+    _mj_step = numba.types.ExternalFunction("mj_step", numba.types.void(numba.types.uint64, numba.types.uint64))
+    closed_loop_d = numba.njit(cache=True, nogil=True)(_closed_loop_d)
+else:
+    closed_loop_d = None
+
+
 # --------------------------------------------------------------------------------------------- controller
 
 
@@ -732,6 +808,16 @@ class TSFNNController(Controller):
                     self.compute = functools.partial(grid_step_t, self._params, self._mu, self._Theta, self._sig)
         else:
             self.compute = self._compute_fast
+
+    def compiled_loop(self) -> tuple | None:
+        """(:func:`closed_loop_d`, the arguments bound to ``compute``: p, mu, Theta, Theta10, sig, pend), or None
+        when ``compute`` is not the compiled deferred kernel or the loop cannot be compiled here. ``sim`` then runs
+        its ideal loop compiled whole; ``signals()`` and ``A`` read the same arrays after it."""
+        c = self.compute
+        if (closed_loop_d is not None and isinstance(c, functools.partial) and c.func is grid_step_d
+                and not c.keywords):
+            return closed_loop_d, tuple(c.args)
+        return None
 
     @property
     def A(self) -> np.ndarray:
