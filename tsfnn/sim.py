@@ -13,6 +13,11 @@ Timing of one physics step k (t_k = k dt), which is one row of the trajectory:
 
 The row stores x_k, z_r, dz_r, ddz_s, u_cmd, u, F_z of eq. (2) and the coefficients in force during the step.
 
+With numba, the T-S FNN's Gaussian grid (the paper scenario) runs the ideal loop compiled whole
+(``tsfnn._fastloop``, ``controllers.tsfnn.closed_loop_d``): the same steps 1-4 in the same order on the same memory,
+``mj_step`` called from MuJoCo's C library, faults and progress between chunks; bit for bit the rows of the Python
+loop (tests/test_fastloop.py), about 1.5x the bare physics loop instead of 1.9x. ``TSFNN_FASTLOOP=0`` turns it off.
+
 The non-ideal plant (``[actuator]``, ``[sensors]``, ``[tire]``, ``[suspension]``; ``docs/fidelity.md``) runs in a
 second loop, chosen once before stepping, so that the ideal loop above does no extra work and stays bit for bit
 what it was. It differs in:
@@ -246,6 +251,16 @@ def _nonideal_loop(config, plant, controller, t, z_r, dz_r, fault_steps, x_log, 
     return k, divergence
 
 
+def _tire_load(static: float, K_t: np.ndarray, C_t: np.ndarray, cols: dict[str, np.ndarray]) -> np.ndarray:
+    """F_z = static - K_t (z_u - z_r) - C_t (dz_u - dz_r), eq. (2), in chunks: no temporary the length of the run."""
+    z_u, z_r, dz_u, dz_r = cols["z_u"], cols["z_r"], cols["dz_u"], cols["dz_r"]
+    out = np.empty(z_u.size)
+    for i in range(0, z_u.size, 8192):
+        j = slice(i, i + 8192)
+        out[j] = static - K_t[j] * (z_u[j] - z_r[j]) - C_t[j] * (dz_u[j] - dz_r[j])
+    return out
+
+
 def _compiled_ideal_args(controller: Controller, n_sig: int) -> tuple | None:
     """(compiled loop, its kernel's arguments) when the controller offers its ideal loop compiled whole
     (``compiled_loop()``, see tsfnn/_fastloop.py) and it is enabled, else None."""
@@ -458,7 +473,7 @@ def simulate(
     if not ideal and plant.contact_tire:
         cols["F_z"] = F_z_log[:m]  # measured by MuJoCo: the contact's normal force, never negative
     else:
-        cols["F_z"] = static - coef_log[:m, 2] * (cols["z_u"] - cols["z_r"]) - coef_log[:m, 3] * (cols["dz_u"] - cols["dz_r"])
+        cols["F_z"] = _tire_load(static, coef_log[:m, 2], coef_log[:m, 3], cols)
     for i, c in enumerate(COEFFICIENTS):
         cols[c] = coef_log[:m, i]
     names = COLUMNS + tuple(extra)
