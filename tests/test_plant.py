@@ -154,6 +154,9 @@ def test_divergence_stops_the_run_and_keeps_what_was_simulated():
     assert 0.1 <= traj.divergence.time_s < 2.0
     assert len(traj) == round(traj.divergence.time_s / cfg.sim.dt)
     assert "diverged at t =" in traj.divergence.message()
+    # simulate() itself gives the hint (not only the CLI and the batch): Euler's limit omega dt = 2 is named
+    assert "; hint: stiffest mode omega = " in traj.divergence.message()
+    assert "the stability limit of Euler" in traj.divergence.message()
     assert np.all(np.isfinite(traj.state))
 
 

@@ -329,7 +329,8 @@ def simulate(
         progress: called now and then with the fraction done (0..1).
 
     A run that diverges (a state beyond ``sim.divergence_limit``, or not finite, or a MuJoCo instability warning)
-    stops there; the trajectory keeps the rows simulated so far and ``divergence`` says when and why.
+    stops there; the trajectory keeps the rows simulated so far and ``divergence`` says when and why, with a hint
+    (``diagnostics.diagnose``: the stiffest mode against the integrator's limit, or the controller's gains).
     """
     wall0 = _time.perf_counter()
     sim_cfg, plant_cfg = config.sim, config.plant
@@ -482,11 +483,16 @@ def simulate(
     signals = {name: sig_log[:m, i] for i, name in enumerate(controller.signal_names)} if n_sig else {}
     if progress is not None:
         progress(1.0)
-    return Trajectory(
+    from .diagnostics import diagnose  # (it imports this module)
+
+    traj = Trajectory(
         columns={c: np.ascontiguousarray(cols[c]) for c in names},
         signals={k_: np.ascontiguousarray(v) for k_, v in signals.items()},
         events=events,
         divergence=divergence,
-        wall_time_s=_time.perf_counter() - wall0,
+        wall_time_s=0.0,
         warnings=plant.warnings(),
     )
+    diagnose(traj, config)  # the divergence's one-line hint, and a divergence MuJoCo's reset would hide
+    traj.wall_time_s = _time.perf_counter() - wall0
+    return traj
