@@ -11,7 +11,7 @@ trajectory is bit for bit the Python loop's (tests/test_fastloop.py).
 Used only when all hold, else ``simulate`` runs the Python loop:
 - numba is importable and enabled (``controllers.tsfnn.NUMBA``), and ``TSFNN_FASTLOOP`` is not ``0``;
 - the MuJoCo library the bindings loaded is found next to the ``mujoco`` package and already loaded (``RTLD_NOLOAD``):
-  the loop calls that very library, with the bindings' error and warning handlers in place;
+  the loop calls that very library, with the bindings' error and warning handlers in place (the GIL stays held, so a handler may be Python);
 - the controller offers its compiled step (``TSFNNController.compiled_step()``: the Gaussian grid, deferred kernel).
 
 What differs from the Python loop: ``mj_step`` is called without the bindings' wrapper, so a MuJoCo *error* (not a

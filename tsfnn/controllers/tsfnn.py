@@ -725,7 +725,8 @@ def _closed_loop_d(ma, da, qpos, qvel, ctrl, sensordata, warning_number, i_badqa
 if numba is not None and _LOOP_STATUS.available:
     # A module global, not a closure cell: numba keys its disk cache on the code and on the closure's values.
     _mj_step = numba.types.ExternalFunction("mj_step", numba.types.void(numba.types.uint64, numba.types.uint64))
-    closed_loop_d = numba.njit(cache=True, nogil=True)(_closed_loop_d)
+    # The GIL stays held: a warning or error handler that MuJoCo calls from mj_step may be Python code.
+    closed_loop_d = numba.njit(cache=True)(_closed_loop_d)
 else:
     closed_loop_d = None
 
