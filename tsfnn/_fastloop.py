@@ -9,10 +9,12 @@ operations in the same order on the same memory (``data.qpos`` etc. are views of
 trajectory is bit for bit the Python loop's (tests/test_fastloop.py).
 
 Used only when all hold, else ``simulate`` runs the Python loop:
-- numba is importable and enabled (``controllers.tsfnn.NUMBA``), and ``TSFNN_FASTLOOP`` is not ``0``;
+- numba is importable, ``TSFNN_NUMBA`` and ``TSFNN_FASTLOOP`` are not ``0``;
 - the MuJoCo library the bindings loaded is found next to the ``mujoco`` package and already loaded (``RTLD_NOLOAD``):
-  the loop calls that very library, with the bindings' error and warning handlers in place (the GIL stays held, so a handler may be Python);
-- the controller offers its compiled step (``TSFNNController.compiled_step()``: the Gaussian grid, deferred kernel).
+  the loop calls that very library, with the bindings' error and warning handlers in place (the GIL stays held,
+  so a handler may be Python code);
+- the controller offers its compiled loop (``TSFNNController.compiled_loop()``: the Gaussian grid's deferred
+  kernel) and the plant is ideal (the loop of ``sim`` steps 1-4, not the non-ideal one).
 
 What differs from the Python loop: ``mj_step`` is called without the bindings' wrapper, so a MuJoCo *error* (not a
 warning; for this fixed-size model only an internal failure such as an exhausted arena) cannot become a Python
