@@ -38,7 +38,10 @@ def _both(cfg, monkeypatch, controller_factory=None, progress=None):
     out = []
     for enabled in (True, False):
         monkeypatch.setattr(_fastloop.STATUS, "enabled", enabled)
-        ctrl = controller_factory() if controller_factory else build_controller(cfg.controller, cfg.plant, cfg.sim.control_period)
+        if controller_factory is not None:
+            ctrl = controller_factory()
+        else:
+            ctrl = build_controller(cfg.controller, cfg.plant, cfg.sim.control_period)
         out.append((sim_mod.simulate(cfg, controller=ctrl, progress=progress), ctrl))
     return out
 

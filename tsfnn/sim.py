@@ -304,7 +304,8 @@ def _compiled_ideal_loop(compiled, plant, t, z_r, dz_r, fault_steps, every, u_ma
         if code != _fastloop.DONE:
             qpos, qvel = plant.data.qpos, plant.data.qvel
             if code == _fastloop.STATE_LIMIT:
-                xk = (float(qpos[plant._ia]), float(qvel[plant._ia_v]), float(qpos[plant._iu]), float(qvel[plant._iu_v]))
+                xk = (float(qpos[plant._ia]), float(qvel[plant._ia_v]), float(qpos[plant._iu]),
+                      float(qvel[plant._iu_v]))
                 return k, Divergence(float(t[k]), xk, f"|state| exceeds sim.divergence_limit = {lim:g}")
             xk = tuple(float(v) for v in x)
             if code == _fastloop.NAN_COMMAND:
