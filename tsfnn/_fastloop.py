@@ -73,6 +73,9 @@ def _register() -> None:
     if os.environ.get("TSFNN_FASTLOOP", "1") == "0":
         STATUS.reason = "TSFNN_FASTLOOP=0"
         return
+    if not (hasattr(mujoco.MjModel, "_address") and hasattr(mujoco.MjData, "_address")):  # pragma: no cover
+        STATUS.reason = f"mujoco {mujoco.__version__} does not expose the struct addresses (_address)"
+        return
     path = _find_libmujoco()
     if path is None:
         STATUS.reason = "the MuJoCo library was not found next to the mujoco package"
