@@ -158,3 +158,15 @@ def test_the_controller_offers_the_loop_only_for_the_compiled_deferred_kernel(mo
     assert loop is not None and loop[0] is tsfnn_mod.closed_loop_d and loop[1][4] is c._sig
     monkeypatch.setattr(tsfnn_mod.NUMBA, "enabled", False)
     assert tsfnn_mod.TSFNNController(tsfnn_mod.Config(), PlantConfig(), 0.001).compiled_loop() is None
+
+
+@pytest.mark.parametrize("env", ["TSFNN_FASTLOOP", "TSFNN_NUMBA"])
+def test_the_environment_switch_turns_the_compiled_loop_off(env):
+    import os
+    import subprocess
+    import sys
+
+    code = "from tsfnn import _fastloop as f; print(f.STATUS.available, f.STATUS.enabled, f.STATUS.reason)"
+    out = subprocess.run([sys.executable, "-c", code], env={**os.environ, env: "0"}, capture_output=True, text=True,
+                         check=True, cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__)))).stdout
+    assert out.strip() == f"False False {env}=0"
