@@ -284,6 +284,95 @@ def test_local_pool_and_ray_give_identical_metrics(tmp_path):
     assert comparable(a).equals(comparable(b))  # bit for bit: every metric of every case
 
 
+def _batch_cli(*args, env=None, timeout=120):
+    return subprocess.run([sys.executable, "-m", "tsfnn.cli", "batch", *map(str, args), "--quiet"],
+                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=timeout)
+
+
+def _snapshot(folder: Path) -> dict[str, tuple[bytes, int]]:
+    """Every file under ``folder`` (hidden ones too): its bytes and mtime."""
+    return {str(f.relative_to(folder)): (f.read_bytes(), f.stat().st_mtime_ns) for f in folder.rglob("*") if f.is_file()}
+
+
+@pytest.mark.ray
+def test_an_unreachable_ray_address_is_one_line_exit_2_and_writes_nothing(tmp_path):
+    pytest.importorskip("ray")
+    path = write_sweep(tmp_path, '[grid]\n"plant.m_s" = [300.0, 350.0]\n')
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    r = _batch_cli(path, "--out", out, "--engine", "ray", "--address", "127.0.0.1:1")
+    assert time.monotonic() - t0 < 30  # a refused port fails at once (ray.init alone retries it for minutes)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.startswith("tsfnn: error: --address: cannot connect") and "127.0.0.1:1" in r.stderr
+    assert not out.exists()  # not even the folder
+
+    # A folder with earlier results (a --resume with cases left to run) is left exactly as it was.
+    run_batch(load_sweep(write_sweep(tmp_path, '[grid]\n"plant.m_s" = [300.0]\n')), out, workers=1, progress=False)
+    path = write_sweep(tmp_path, '[grid]\n"plant.m_s" = [300.0, 350.0]\n')
+    (out / "cases" / ".x.json.abc.tmp").write_text("a stale temporary a resume would remove")
+    before = _snapshot(out)
+    assert "results.parquet" in before and "sweep.resolved.toml" in before
+    r = _batch_cli(path, "--out", out, "--engine", "ray", "--address", "127.0.0.1:1", "--resume")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--address" in r.stderr, r.stderr
+    assert _snapshot(out) == before
+
+
+@pytest.mark.ray
+def test_a_port_that_is_not_ray_fails_in_ray_init_before_anything_is_written(tmp_path):
+    """The TCP probe passes (something listens), so ray.init itself must fail and be turned into --address.
+
+    Ray's own connect timeouts (20 attempts of 40 s) are shortened through its environment knobs to keep this fast.
+    """
+    import socket
+
+    pytest.importorskip("ray")
+    path = write_sweep(tmp_path, '[grid]\n"plant.m_s" = [300.0, 350.0]\n')
+    out = tmp_path / "out"
+    env = dict(os.environ, RAY_NUM_REDIS_GET_RETRIES="1", RAY_py_gcs_connect_timeout_s="1",
+               RAY_gcs_rpc_server_connect_timeout_s="1")
+    with socket.socket() as listener:  # accepts TCP connections (the kernel's backlog) and never says a word
+        listener.bind(("", 0))  # every interface: ray.init replaces 127.0.0.1 by this node's address
+        listener.listen(8)
+        port = listener.getsockname()[1]
+        r = _batch_cli(path, "--out", out, "--engine", "ray", "--address", f"127.0.0.1:{port}", env=env)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr, r.stderr
+    # Ray logs its retries on stderr itself; tsfnn's own answer is the last line, and one line.
+    assert r.stderr.splitlines()[-1].startswith("tsfnn: error: --address: cannot connect to a Ray cluster"), r.stderr
+    assert not out.exists()
+
+
+_RAY_HEAD = """
+import sys, ray
+ray.init(num_cpus=2, include_dashboard=False)
+print(ray.get_runtime_context().gcs_address, flush=True)
+sys.stdin.read()  # until the test closes stdin
+ray.shutdown()
+"""
+
+
+@pytest.mark.ray
+def test_a_batch_joins_the_ray_cluster_at_address(tmp_path):
+    pytest.importorskip("ray")
+    path = write_sweep(tmp_path, '[grid]\n"plant.m_s" = [300.0, 350.0]\n')
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    head = subprocess.Popen([sys.executable, "-c", _RAY_HEAD], cwd=tmp_path, env=env, stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        address = head.stdout.readline().strip()
+        assert address, "the Ray head did not start"
+        # As localhost, which ray.init replaces by this node's address (the probe must try the same one).
+        addr = "127.0.0.1:" + address.rsplit(":", 1)[1]
+        out = tmp_path / "out"
+        r = _batch_cli(path, "--out", out, "--engine", "ray", "--address", addr, env=env)
+        assert r.returncode == 0, r.stderr
+        assert pq.read_table(out / "results.parquet").column("status").to_pylist() == ["ok", "ok"]
+    finally:
+        head.stdin.close()
+        head.wait(timeout=60)
+
+
 _KILLABLE = """
 import sys
 from tsfnn.batch import load_sweep, run_batch

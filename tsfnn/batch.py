@@ -835,7 +835,8 @@ def run_batch(
         mp_start_method: of the local pool; "forkserver" (default) or "spawn". Never "fork": MuJoCo and fork don't mix.
 
     Ctrl-C (or SIGTERM) stops cleanly: no new case starts, running ones are cancelled, what finished is kept, and
-    the result has ``interrupted = True``. Raises ConfigError for bad arguments before anything is written.
+    the result has ``interrupted = True``. Raises ConfigError for bad arguments before anything is written, a Ray
+    cluster that cannot be reached at ``address`` included (Ray is joined or started before the first write).
     """
     out_dir = Path(out_dir)
     keep_of = {c.case_id: keep if keep is not None else c.keep for c in sweep.cases}  # --keep overrides the file
@@ -846,11 +847,9 @@ def run_batch(
         raise ConfigError("mp_start_method", f"must be 'forkserver' or 'spawn', got {mp_start_method!r}")
     t0 = time.perf_counter()
     cases_dir = out_dir / "cases"
-    cases_dir.mkdir(parents=True, exist_ok=True)
-    if resume:
-        _remove_stale_temporaries(out_dir)
     results_path = out_dir / "results.parquet"
 
+    # Everything up to the Ray connection only reads: a bad --address must leave the folder as it was.
     by_id = {c.case_id: c for c in sweep.cases}
     rows: dict[str, dict[str, Any]] = {}
     if resume:
@@ -867,6 +866,22 @@ def run_batch(
                     rows[cid] = row
     todo = [c for c in sweep.cases if c.case_id not in rows]
     skipped = len(rows)
+    # Connected (or started) before the first write; ConfigError naming --address when it cannot be reached.
+    ray, ray_started = _connect_ray(workers, address) if engine == "ray" and todo else (None, False)
+    try:
+        return _run_batch_into(sweep, out_dir, cases_dir, results_path, rows, todo, skipped, t0, engine, workers,
+                               address, resume, keep, keep_of, progress, mp_start_method, ray)
+    finally:
+        if ray_started:
+            ray.shutdown()
+
+
+def _run_batch_into(sweep, out_dir, cases_dir, results_path, rows, todo, skipped, t0, engine, workers, address,
+                    resume, keep, keep_of, progress, mp_start_method, ray) -> BatchResult:
+    """run_batch once the arguments are checked and Ray (if used) is connected: from here on the folder is written."""
+    cases_dir.mkdir(parents=True, exist_ok=True)
+    if resume:
+        _remove_stale_temporaries(out_dir)
     prog = _Progress(len(sweep.cases), skipped, progress)
 
     atomic_write_text(out_dir / "sweep.resolved.toml", _resolved_sweep_toml(sweep, engine, workers, address, keep))
@@ -931,7 +946,7 @@ def run_batch(
             if engine == "local":
                 lost = _run_local(todo, min(n, len(todo)), keep_of, on_record, tick, mp_start_method, prog)
             else:
-                lost = _run_ray(todo, workers, address, keep_of, on_record, tick, prog)
+                lost = _run_ray(ray, todo, workers, keep_of, on_record, tick, prog)
     except KeyboardInterrupt:
         interrupted = True
         lost = len(sweep.cases) - len(rows)
@@ -1060,30 +1075,88 @@ def _kill_pool(pool) -> None:
         p.join(timeout=5)
 
 
-def _run_ray(todo, workers, address, keep_of, on_record, tick, prog) -> int:
-    """Run as Ray tasks; returns the number of cases lost. Raises KeyboardInterrupt after cleanup."""
+def _connect_ray(workers, address) -> tuple[Any, bool]:
+    """Join the Ray cluster at ``address`` (or start a local Ray of ``workers`` CPUs); returns (ray, started).
+
+    Called before anything is written. A cluster that cannot be reached is a ConfigError naming --address: first a
+    TCP probe of the address (ray.init retries a refused port for many minutes), then ray.init itself.
+    """
     import logging
 
     ray = _import_ray()
-    started = False
-    if not ray.is_initialized():
-        if address:
+    if ray.is_initialized():  # a Ray this process already runs (a caller's): use it, leave it running
+        return ray, False
+    if address:
+        _probe_ray_address(address)
+        try:
+            ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)
+        except (ConnectionError, RuntimeError, ValueError) as err:  # a bad or unreachable address: one line
             try:
-                ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)
-            except (ConnectionError, RuntimeError, ValueError) as err:  # a bad or unreachable address: one line
-                raise ConfigError("--address", f"cannot connect to a Ray cluster at {address!r}: {_one_line(err)}") from None
+                ray.shutdown()  # whatever a failed init left behind
+            except Exception:  # noqa: BLE001: best effort
+                pass
+            raise ConfigError("--address", f"cannot connect to a Ray cluster at {address!r}: {_one_line(err)}") from None
+    else:
+        # A local Ray: its workers find this very tsfnn, installed or not (a checkout run from its folder).
+        root = str(Path(__file__).resolve().parent.parent)
+        path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
+        ray.init(
+            num_cpus=workers or os.cpu_count() or 1,
+            include_dashboard=False,
+            logging_level=logging.WARNING,
+            log_to_driver=False,
+            runtime_env={"env_vars": {"PYTHONPATH": path}},
+        )
+    return ray, True
+
+
+#: Seconds a TCP connection to a Ray address may take before the address counts as unreachable.
+_ADDRESS_PROBE_TIMEOUT_S = 5.0
+
+
+def _probe_ray_address(address: str) -> None:
+    """ConfigError("--address") when nothing accepts a TCP connection at the host and port ray.init would use.
+
+    ray.init answers a refused or unreachable port only after its 20 attempts of about 40 s each (Ray 2.61: still
+    retrying 127.0.0.1:1 after 5 minutes); this answers in at most ``_ADDRESS_PROBE_TIMEOUT_S``. Addresses it
+    cannot read ("auto", "local", other schemes) are left to ray.init.
+    """
+    import socket
+
+    target = address
+    if "://" in address:
+        scheme, _, target = address.partition("://")
+        if scheme != "ray":  # a Ray Client address is host:port as given; others are not ours to read
+            return
+        target = target.split("/", 1)[0]
+    else:
+        try:  # the host:port ray.init connects to (it replaces localhost by this node's address)
+            from ray._private.services import canonicalize_bootstrap_address
+        except ImportError:
+            pass
         else:
-            # A local Ray: its workers find this very tsfnn, installed or not (a checkout run from its folder).
-            root = str(Path(__file__).resolve().parent.parent)
-            path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
-            ray.init(
-                num_cpus=workers or os.cpu_count() or 1,
-                include_dashboard=False,
-                logging_level=logging.WARNING,
-                log_to_driver=False,
-                runtime_env={"env_vars": {"PYTHONPATH": path}},
-            )
-        started = True
+            try:
+                target = canonicalize_bootstrap_address(address)
+            except ValueError as err:
+                raise ConfigError("--address", f"cannot connect to a Ray cluster at {address!r}: {_one_line(err)}") from None
+            except Exception:  # noqa: BLE001: "auto" without a cluster and the like: ray.init says it better
+                return
+            if target is None:  # "local" (or "auto" naming none): ray.init starts a Ray here
+                return
+    host, _, port = target.rpartition(":")
+    host = host.strip("[]")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        return  # not host:port; ray.init gives its own error
+    try:
+        socket.create_connection((host, int(port)), timeout=_ADDRESS_PROBE_TIMEOUT_S).close()
+    except OSError as err:
+        reason = "timed out" if isinstance(err, TimeoutError) else (err.strerror or _one_line(err) or type(err).__name__)
+        raise ConfigError("--address", f"cannot connect to a Ray cluster at {address!r}: {host}:{port}: "
+                                       f"{reason}") from None
+
+
+def _run_ray(ray, todo, workers, keep_of, on_record, tick, prog) -> int:
+    """Run as Ray tasks on a connected Ray; returns the number of cases lost. Raises KeyboardInterrupt after cleanup."""
     remote = ray.remote(num_cpus=1, max_retries=_MAX_ATTEMPTS - 1)(run_case)
     limit = workers or len(todo)  # on a cluster (or a Ray already running) --workers caps the cases in flight
     queue = list(todo)
@@ -1112,7 +1185,4 @@ def _run_ray(todo, workers, address, keep_of, on_record, tick, prog) -> int:
             except Exception:  # noqa: BLE001: best effort while stopping
                 pass
         raise
-    finally:
-        if started:
-            ray.shutdown()
     return lost
