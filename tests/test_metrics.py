@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -203,6 +204,32 @@ def test_identification_error_at_the_end():
     m = compute_metrics(traj, cfg)
     assert m["ident_err_end_si"] == pytest.approx(3.0)
     assert m["ident_err_end_ratio"] == pytest.approx(3.0 / np.linalg.norm(A))
+
+
+def test_identification_error_is_the_frobenius_norm_of_the_stacked_matrices():
+    """Against the plain (n, 4, 4) computation, on a real T-S FNN run whose springs break halfway."""
+    from tsfnn.config import load_experiment
+    from tsfnn.reference import identification_error
+    from tsfnn.sim import simulate
+
+    paper = Path(__file__).resolve().parents[1] / "experiments" / "paper.toml"
+    cfg = load_experiment(paper, ["sim.duration=0.2", "faults.0.time=0.1", "faults.0.C_a_factor=3.0",
+                                  "faults.0.C_t_factor=2.0"])
+    traj = simulate(cfg)
+    n, p, c = len(traj), cfg.plant, traj.columns
+    assert len(set(c["K_t"])) == 2 and all(name in traj.signals for name in A_HAT_SIGNALS)
+
+    def plain(signals):
+        A_hat = np.column_stack([signals[s] for s in A_HAT_SIGNALS]).reshape(n, 4, 4)
+        A = np.stack([state_matrix(p.m_s, p.m_us, c["K_a"][k], c["C_a"][k], c["K_t"][k], c["C_t"][k]) for k in range(n)])
+        return np.linalg.norm(A_hat - A, axis=(1, 2)), A
+
+    want, A = plain(traj.signals)
+    np.testing.assert_allclose(identification_error(traj, p), want, rtol=1e-12, atol=0)
+    # Every entry counts, with its own reference value: A_hat = A except one entry off by 3 gives exactly 3.
+    for k, name in enumerate(A_HAT_SIGNALS):
+        traj.signals = {s: A[:, j // 4, j % 4] + (3.0 if j == k else 0.0) for j, s in enumerate(A_HAT_SIGNALS)}
+        np.testing.assert_allclose(identification_error(traj, p), 3.0, rtol=1e-9, err_msg=name)
 
 
 def test_short_run_leaves_out_windows_and_stays_json():
