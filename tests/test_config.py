@@ -35,6 +35,13 @@ def test_setting_a_type_starts_its_table_afresh():
     assert same["controller"]["force"] == 5.0
 
 
+def test_a_table_value_is_copied_not_shared():
+    # A sweep's grid value is one object for all its cases; a later key (a seed) must not write into it.
+    road = {"type": "iso8608", "road_class": "C"}
+    out = apply_overrides({}, [("road", road), ("road.seed", 3)])
+    assert out["road"]["seed"] == 3 and "seed" not in road
+
+
 @pytest.mark.parametrize(
     "overrides, key, words",
     [

@@ -489,6 +489,9 @@ def apply_overrides(data: dict[str, Any], overrides: list[tuple[str, Any]]) -> d
             else:
                 raise ConfigError(where, "is a value, not a table")
         last = parts[-1]
+        # A copy: a table or array value must not be shared with the caller (a later key such as road.seed would
+        # write into it; a sweep's grid value is one object for all its cases).
+        value = copy.deepcopy(value)
         if last == "type" and isinstance(node, dict) and node.get("type", value) != value:
             node.clear()
         if isinstance(node, list):
