@@ -4,8 +4,11 @@
 
 Prints steps per second of
   * the bare loop: write the road joint (qpos, qvel) and ``mj_step``, nothing else (same model, RK4, 0.5 ms);
-  * ``tsfnn.sim.simulate`` with each controller (whole run: road sampling, logging, F_z, everything);
-and their ratio (closed-loop time / bare time, 1.0 = the physics floor), for the paper scenario, for the ``grid``
+  * the same bare loop compiled (numba, ``mj_step`` called from C: the physics alone, for reference);
+  * ``tsfnn.sim.simulate`` with each controller (whole run: road sampling, logging, F_z, everything), the T-S FNN
+    grid both in its compiled loop (the default with numba, ``tsfnn._fastloop``) and in the Python loop;
+and their ratio (closed-loop time / bare time, each row measured alternately with its own bare loops so that both
+see the same machine load), for the paper scenario, for the ``grid``
 (3125 rules) and ``diagonal`` (5 rules) rule bases, and for 5, 20 and 80 s runs (the cost should grow linearly).
 Then the issue's measure: N paper cases in one process after a warm-up (total / N against the bare loop), and the
 same through ``tsfnn.batch.run_batch`` on 1 and 2 workers (pool start, result files and all, as a user sees it);
@@ -57,16 +60,59 @@ def bare_loop_s(config) -> float:
     return time.perf_counter() - t0
 
 
+def bare_compiled_s(config) -> float | None:
+    """Wall time of the bare loop compiled with numba (mj_step called from C), or None where it cannot run."""
+    from tsfnn import _fastloop
+
+    if not _fastloop.STATUS.available:
+        return None
+    global _BARE_C
+    if _BARE_C is None:
+        import numba
+
+        mj_step = numba.types.ExternalFunction("mj_step", numba.types.void(numba.types.uint64, numba.types.uint64))
+
+        def loop(ma, da, qpos, qvel, ir, irv, z_r, dz_r):
+            for k in range(z_r.size):
+                qpos[ir] = z_r[k]
+                qvel[irv] = dz_r[k]
+                mj_step(ma, da)
+
+        _BARE_C = numba.njit(loop)
+    plant = QuarterCar(config.plant, config.sim)
+    n = config.sim.n_steps
+    z_r, dz_r = make_road(config.road).sample(np.arange(n) * config.sim.dt)
+    plant.reset(config.sim.initial_state)
+    args = (plant.model._address, plant.data._address, plant.data.qpos, plant.data.qvel, plant._ir, plant._ir_v)
+    _BARE_C(*args, z_r[:2], dz_r[:2])  # compile
+    plant.reset(config.sim.initial_state)
+    t0 = time.perf_counter()
+    _BARE_C(*args, z_r, dz_r)
+    return time.perf_counter() - t0
+
+
+_BARE_C = None
+
+
 def best(fn, repeats: int) -> float:
     return min(fn() for _ in range(repeats))
 
 
-def interleaved(config, repeats: int) -> tuple[float, float]:
-    """(best bare loop, best closed loop) in seconds, measured alternately so that both see the same machine load."""
+def interleaved(config, repeats: int, fastloop: bool = True) -> tuple[float, float]:
+    """(best bare loop, best closed loop) in seconds, measured alternately so that both see the same machine load.
+    ``fastloop`` False runs the closed loop in the Python loop even where the compiled loop could run it."""
+    from tsfnn import _fastloop
+
     bare, closed = [], []
-    for _ in range(repeats):
-        bare.append(bare_loop_s(config))
-        closed.append(closed_loop_s(config))
+    saved = _fastloop.STATUS.enabled
+    try:
+        for _ in range(repeats):
+            bare.append(bare_loop_s(config))
+            _fastloop.STATUS.enabled = saved and fastloop
+            closed.append(closed_loop_s(config))
+            _fastloop.STATUS.enabled = saved
+    finally:
+        _fastloop.STATUS.enabled = saved
     return min(bare), min(closed)
 
 
@@ -87,32 +133,40 @@ def _traj_bytes(traj) -> int:
     return sum(v.nbytes for v in traj.columns.values()) + sum(v.nbytes for v in traj.signals.values())
 
 
+def _row(label: str, n: int, bare: float, wall: float, extra: str = "") -> None:
+    print(f"{label:48s} {n / wall:10.0f} {wall:8.3f} {wall / bare:6.2f}" + extra)
+
+
 def _table(base, repeats: int, durations) -> float:
-    print(f"{'case':44s} {'steps/s':>10s} {'wall s':>8s} {'ratio':>6s}")
-    bare = best(lambda: bare_loop_s(base), repeats)
+    print(f"{'case':48s} {'steps/s':>10s} {'wall s':>8s} {'ratio':>6s}")
     n = base.sim.n_steps
-    print(f"{'bare mj_step loop (20 s)':44s} {n / bare:10.0f} {bare:8.3f} {1.0:6.2f}")
-    cases = [
-        ("passive", ["controller.type=passive"]),
-        ("skyhook", ["controller.type=skyhook"]),
-        ("lqr", ["controller.type=lqr"]),
-        ("backstepping", ["controller.type=backstepping"]),
-    ]
-    for label, overrides in cases:
-        try:
-            cfg = load_experiment(PAPER, overrides)
-        except Exception as err:  # a controller not built yet
-            print(f"{label:44s} skipped: {err}")
-            continue
-        wall = best(lambda: closed_loop_s(cfg), repeats)
-        print(f"{label + ' (20 s)':44s} {n / wall:10.0f} {wall:8.3f} {wall / bare:6.2f}")
+    bare_loop_s(base)  # warm-up
+    bare = best(lambda: bare_loop_s(base), repeats)
+    _row("bare mj_step loop (20 s)", n, bare, bare)
+    if bare_compiled_s(base) is not None:  # (compiles it)
+        bares, compiled = [], []
+        for _ in range(repeats):  # alternated with the Python bare loop, as the rows below
+            bares.append(bare_loop_s(base))
+            compiled.append(bare_compiled_s(base))
+        _row("bare loop compiled (numba, mj_step from C; 20 s)", n, min(bares), min(compiled),
+             "   (the physics alone)")
+    for label in ("passive", "skyhook", "lqr", "backstepping"):
+        cfg = load_experiment(PAPER, [f"controller.type={label}"])
+        bare_d, wall = interleaved(cfg, repeats)
+        _row(label + " (20 s)", n, bare_d, wall)
+    from tsfnn import _fastloop
+
     for rules, label in (("grid", "tsfnn grid (3125 rules)"), ("diagonal", "tsfnn diagonal (5 rules)")):
-        for duration in durations:
-            cfg = load_experiment(PAPER, [f"sim.duration={duration}", f'controller.rules="{rules}"'])
-            bare_d, wall = interleaved(cfg, repeats)
-            nd = cfg.sim.n_steps
-            print(f"{f'{label}, {duration:g} s':44s} {nd / wall:10.0f} {wall:8.3f} {wall / bare_d:6.2f}"
-                  f"   (bare {nd / bare_d:.0f} steps/s; {1e6 * wall / nd:.2f} us/step)")
+        loops = [(True, "")]
+        if rules == "grid" and _fastloop.STATUS.enabled:
+            loops = [(True, ", compiled loop"), (False, ", Python loop")]
+        for fast, how in loops:
+            for duration in durations:
+                cfg = load_experiment(PAPER, [f"sim.duration={duration}", f'controller.rules="{rules}"'])
+                bare_d, wall = interleaved(cfg, repeats, fastloop=fast)
+                nd = cfg.sim.n_steps
+                _row(f"{label}{how}, {duration:g} s", nd, bare_d, wall,
+                     f"   (bare {nd / bare_d:.0f} steps/s; {1e6 * wall / nd:.2f} us/step)")
     print(f"  [{_load()}]")
     return bare
 
@@ -132,7 +186,9 @@ def _in_process_batch(base, cases: int, repeats: int) -> None:
           f"   [{_load()}]")
 
 
-def _batch(cases: int, bare: float) -> None:
+def _batch(cases: int, base) -> None:
+    """run_batch on 1 and 2 workers; the 1-worker time per case against the bare loop measured just before and
+    just after it (the lower of the two)."""
     from batch import _sweep
     from tsfnn.batch import run_batch
 
@@ -142,14 +198,16 @@ def _batch(cases: int, bare: float) -> None:
         rates = {}
         for workers in (1, 2):
             sweep = _sweep(tmp, range(workers * 100, workers * 100 + cases), f"w{workers}")
+            bare = bare_loop_s(base)
             t0 = time.perf_counter()
             result = run_batch(sweep, tmp / f"w{workers}", workers=workers, progress=False)
             elapsed = time.perf_counter() - t0
+            bare = min(bare, bare_loop_s(base))
             assert result.done == cases and result.failed == 0, result
             rates[workers] = cases / elapsed
             per = elapsed / cases
             print(f"run_batch, {workers} worker{'s' if workers > 1 else ' '}: {rates[workers]:.2f} cases/s, "
-                  f"{per:.3f} s per case" + (f" = {per / bare:.2f} x the bare loop" if workers == 1 else
+                  f"{per:.3f} s per case" + (f" = {per / bare:.2f} x the bare loop ({bare:.3f} s)" if workers == 1 else
                                               f" (speed-up {rates[2] / rates[1]:.2f})") + f"   [{_load()}]")
 
 
@@ -188,8 +246,12 @@ def _reference() -> None:
 
 def _kernels(repeats: int) -> None:
     """The grid kernels on the 20 s paper run, alternated with the bare loop: fused (read and write A every step),
-    deferred with 16 columns, deferred symmetric (the default)."""
+    deferred with 16 columns, deferred symmetric (the default). All in the Python loop (the compiled loop runs only
+    the deferred kernel), so that the kernels are compared alone."""
+    from tsfnn import _fastloop
     from tsfnn.controllers import tsfnn as tsfnn_mod
+
+    _fastloop.STATUS.enabled = False
 
     base = load_experiment(PAPER)
     variants = {"fused (TSFNN_DEFER_K=0)": (0, False), "deferred, 16 columns": (tsfnn_mod._DEFERRED_K, False),
@@ -209,7 +271,7 @@ def _kernels(repeats: int) -> None:
     finally:
         tsfnn_mod._DEFERRED_K, tsfnn_mod.SYMMETRIC = saved
     b = min(bare)
-    print(f"grid kernels, 20 s paper run (bare loop {b:.3f} s):")
+    print(f"grid kernels, 20 s paper run, Python loop (bare loop {b:.3f} s):")
     for k, t in times.items():
         print(f"  {k:44s} {min(t):.3f} s  ratio {min(t) / b:.2f}")
     print(f"  [{_load()}]")
@@ -239,7 +301,7 @@ def main() -> None:
         return
     bare = _table(base, repeats, durations)
     _in_process_batch(base, args.cases, repeats)
-    _batch(args.cases, bare)
+    _batch(args.cases, base)
     _memory(durations)
     if not args.no_reference:
         _reference()
