@@ -486,6 +486,30 @@ def test_report_tabulates_and_plots(tmp_path):
     assert "sim.seed" not in {p.stem for p in (out / "report").glob("*.png")}
 
 
+def test_report_averages_the_seeds_inside_a_table_valued_key(tmp_path):
+    """A grid over whole road tables with road.seed as a seed key: each road is one row over its seeds (the resolved
+    road table holds the seed; it was one row per seed)."""
+    from tsfnn.report import summarise, write_report
+
+    path = write_sweep(tmp_path, """
+        seeds = [1, 2, 3]
+        seed_keys = ["sim.seed", "road.seed"]
+        [grid]
+        road = [{ type = "iso8608", road_class = "C", speed = 20.0 }, { type = "iso8608", road_class = "D", speed = 20.0 }]
+    """)
+    out = tmp_path / "out"
+    assert run_batch(load_sweep(path), out, workers=2, progress=False).done == 6
+    s = summarise(out)
+    assert s["swept"] == ["road"]
+    assert sorted(len(g) for g in s["groups"].values()) == [3, 3]
+    assert all('"seed"' not in key[1] and '"road_class": ' in key[1] for key in s["groups"])
+    text = write_report(out).read_text()
+    assert text.count("| passive | ") == 2 and "| 3 | 0 |" in text
+    from tsfnn.report import _short_labels  # the plot's ticks name what differs, not the whole table
+
+    assert _short_labels(sorted(key[1] for key in s["groups"])) == ["iso8608, road_class=C", "iso8608, road_class=D"]
+
+
 def test_resume_runs_error_cases_again_and_keeps_diverged_ones(tmp_path):
     path = write_sweep(tmp_path, '[grid]\n"sim.divergence_limit" = [0.001, 10.0, 11.0]\n')
     out = tmp_path / "out"

@@ -73,6 +73,13 @@ def summarise(out_dir: str | Path) -> dict[str, Any]:
     for r in rows:
         r["_label"] = r.get(label_key) or r.get("controller.type") or "?"
 
+    # A table-valued key (``road``) holds its resolved table, which includes any seed inside it (``road.seed``):
+    # compare and show it without the seed, so that the seeds of one road are replicates, not rows of their own.
+    inner = {k: [s_[len(k) + 1:] for s_ in seed_keys if s_.startswith(k + ".")] for k in override_keys}
+    for r in rows:
+        for k, paths in inner.items():
+            if paths and isinstance(r.get(k), str):
+                r[k] = _without(r[k], paths)
     by_label: dict[str, list[dict]] = defaultdict(list)
     for r in rows:
         by_label[r["_label"]].append(r)
@@ -125,6 +132,59 @@ def _md_table(header: list, body: list[list]) -> list[str]:
 def _one_to_one(rows: list[dict], a: str, b: str) -> bool:
     pairs = {(_hashable(r.get(a)), _hashable(r.get(b))) for r in rows}
     return len(pairs) == len({p[0] for p in pairs}) == len({p[1] for p in pairs})
+
+
+def _without(text: str, paths: list[str]) -> str:
+    """A table cell (inline TOML, or JSON when the table held a null) with the dotted ``paths`` removed, as
+    canonical JSON; the text unchanged when it is not a table."""
+    value = _table_of(text)
+    if value is None:
+        return text
+    for path in paths:
+        node = value
+        *parents, last = path.split(".")
+        for part in parents:
+            node = node.get(part) if isinstance(node, dict) else None
+        if isinstance(node, dict):
+            node.pop(last, None)
+    return json.dumps(value, sort_keys=True, separators=(", ", ": "))
+
+
+def _table_of(text: Any) -> dict | None:
+    if not isinstance(text, str):
+        return None
+    try:
+        value = json.loads(text)
+    except ValueError:
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            return None
+    return value if isinstance(value, dict) else None
+
+
+def _short_labels(values: list) -> list[str]:
+    """Tick labels: for whole tables (``controller = {...}``) their ``type`` and the entries that differ from the
+    other tables of that type (``tsfnn, k=0.0``), else the values; at most 32 characters each."""
+    tables = [_table_of(v) for v in values]
+    if len(values) > 1 and all(t is not None for t in tables):
+        labels = []
+        for t in tables:
+            peers = [u for u in tables if u.get("type") == t.get("type")]
+            keys = sorted({k for u in peers for k in u if k != "type"})
+            differ = [k for k in keys if len({json.dumps(u.get(k), sort_keys=True) for u in peers}) > 1]
+            parts = ([str(t["type"])] if "type" in t else []) + [
+                f"{k}={_compact(t[k])}" for k in differ if t.get(k) is not None]
+            labels.append(", ".join(parts))
+    else:
+        labels = [str(v) for v in values]
+    return [lab if len(lab) <= 32 else lab[:31] + "…" for lab in labels]
+
+
+def _compact(v: Any) -> str:
+    if isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+        return "[" + "+".join(str(x.get("type", "?")) for x in v) + "]"  # a sequence's segments by their types
+    return v if isinstance(v, str) else json.dumps(v)
 
 
 def _hashable(v: Any) -> Any:
@@ -267,7 +327,7 @@ def _plots(folder: Path, s: dict[str, Any]) -> list[tuple[str, Path]]:
             if numeric and len(values) > 2 and values[0] > 0 and values[-1] / values[0] >= 100:
                 ax.set_xscale("log")
             if not numeric:
-                ax.set_xticks(range(len(values)), [str(v) for v in values])
+                ax.set_xticks(range(len(values)), _short_labels(values), fontsize=7)
         axes[0].legend(fontsize=7)
         note = f" (mean and std over {', '.join(others + s['seed_keys'])})" if others or s["seed_keys"] else ""
         fig.suptitle(f"metrics against {key}{note}", fontsize=10)
