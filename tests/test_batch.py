@@ -1,18 +1,22 @@
 """Batches: sweep files, case ids, the local pool and Ray, failures, kill and resume, interrupt, report."""
 
 import json
+import math
 import os
+import re
 import signal
 import subprocess
 import sys
 import textwrap
 import time
+import tomllib
 from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
 
 from tsfnn.batch import case_id, load_sweep, run_batch, run_case
+from tsfnn.cli import main as cli_main
 from tsfnn.config import ConfigError, experiment_from_mapping, load_experiment
 from tsfnn.sim import COLUMNS
 
@@ -114,6 +118,7 @@ def test_a_controller_type_change_starts_its_table_afresh(tmp_path):
         ('[grid]\n"plant.m_s" = 300.0\n', "grid.plant.m_s"),
         ('seeds = [0, 0]\n', "seeds"),
         ('repeat = 3\n', "repeat"),
+        ("case_timeout_s = 0\n", "case_timeout_s"),
     ],
 )
 def test_bad_sweeps_give_one_line_naming_the_key_and_write_nothing(tmp_path, body, key):
@@ -525,3 +530,100 @@ def test_resume_runs_error_cases_again_and_keeps_diverged_ones(tmp_path):
     assert (again.skipped, again.done, again.failed) == (2, 1, 0)
     statuses = dict(zip(*pq.read_table(out / "results.parquet").select(["case_id", "status"]).to_pydict().values()))
     assert statuses[sweep.cases[0].case_id] == "diverged" and statuses[sweep.cases[2].case_id] == "ok"
+
+
+# --------------------------------------------------------------------------------------------- case timeout
+
+# "long" needs about 7 s of wall time on one core here (55 s of simulated time a second); "short" 0.02 s.
+_TIMEOUT_SWEEP = """
+    case_timeout_s = {limit}
+    [[cases]]
+    name = "long"
+    "sim.duration" = 400.0
+    [[cases]]
+    name = "short"
+"""
+
+
+def _timed_out_at(error: str, limit: str) -> float:
+    """The simulated time of a ``timed out`` error line (asserting its form), in s."""
+    m = re.fullmatch(rf"timed out: case_timeout_s = {re.escape(limit)} s of wall time reached at t = ([0-9.]+) s of "
+                     r"400 s", error or "")
+    assert m, error
+    return float(m.group(1))
+
+
+def test_a_case_past_case_timeout_s_is_an_error_row_and_the_batch_goes_on(tmp_path):
+    sweep = load_sweep(write_sweep(tmp_path, _TIMEOUT_SWEEP.format(limit=1)))
+    assert sweep.case_timeout_s == 1.0
+    out = tmp_path / "out"
+    result = run_batch(sweep, out, workers=1, progress=False)
+    assert (result.total, result.done, result.failed, result.exit_code) == (2, 2, 1, 4)
+    rows = {r["name"]: r for r in pq.read_table(out / "results.parquet").to_pylist()}
+    long, short = rows["long"], rows["short"]
+    # Without the limit "long" would finish "ok" after about 7 s: the status, the time reached and wall_s say it stopped.
+    assert long["status"] == "error" and long["zs_rms_m"] is None
+    assert 0 < _timed_out_at(long["error"], "1") < 400
+    assert 1.0 <= long["wall_s"] < 2.0
+    assert short["status"] == "ok" and short["error"] is None and short["zs_rms_m"] > 0
+    doc = json.loads((out / "cases" / f"{long['case_id']}.json").read_text())
+    assert doc["status"] == "error" and doc["traceback"] is None and doc["metrics"] == {}  # a limit, not a bug
+    resolved = tomllib.loads((out / "sweep.resolved.toml").read_text())
+    assert resolved["run"]["case_timeout_s"] == 1.0 and resolved["as_read"]["case_timeout_s"] == 1
+
+    # A resume runs the timed-out case again (the user may have raised the limit); run_batch's argument overrides
+    # the file's limit and is the one recorded.
+    again = run_batch(sweep, out, workers=1, resume=True, case_timeout_s=0.5, progress=False)
+    assert (again.skipped, again.done, again.failed) == (1, 1, 1)
+    long = {r["name"]: r for r in pq.read_table(out / "results.parquet").to_pylist()}["long"]
+    assert 0 < _timed_out_at(long["error"], "0.5") < 400 and 0.5 <= long["wall_s"] < 1.5
+    assert tomllib.loads((out / "sweep.resolved.toml").read_text())["run"]["case_timeout_s"] == 0.5
+
+
+def test_case_timeout_on_the_command_line_overrides_the_file_and_exits_4(tmp_path):
+    path = write_sweep(tmp_path, _TIMEOUT_SWEEP.format(limit=1000))  # the file's limit would let "long" finish
+    out = tmp_path / "out"
+    r = _batch_cli(path, "--out", out, "--workers", "1", "--case-timeout", "1")
+    assert r.returncode == 4, r.stderr
+    rows = {r["name"]: r for r in pq.read_table(out / "results.parquet").to_pylist()}
+    assert rows["long"]["status"] == "error" and 0 < _timed_out_at(rows["long"]["error"], "1") < 400
+    assert rows["long"]["wall_s"] < 2.0 and rows["short"]["status"] == "ok"
+    assert tomllib.loads((out / "sweep.resolved.toml").read_text())["run"]["case_timeout_s"] == 1.0
+
+
+def test_no_case_timeout_is_no_limit():
+    assert load_sweep(ROOT / "experiments" / "sweep_gains.toml").case_timeout_s is None
+    record = run_case("x", {"sim": {"duration": 0.2}}, None, None)
+    assert record["status"] == "ok"
+
+
+@pytest.mark.parametrize("value", ["0", "0.0", "-1", "nan", "inf", "-inf", '"5"', "true", "[1]"])
+def test_a_bad_case_timeout_s_in_the_sweep_file_is_one_line_exit_2(tmp_path, value, capsys):
+    path = write_sweep(tmp_path, f"case_timeout_s = {value}\n")
+    with pytest.raises(ConfigError) as err:
+        load_sweep(path)
+    assert err.value.key == "case_timeout_s" and "\n" not in str(err.value)
+    out = tmp_path / "out"
+    code = cli_main(["batch", str(path), "--out", str(out), "--quiet"])
+    stderr = capsys.readouterr().err
+    assert code == 2 and stderr.startswith("tsfnn: error: case_timeout_s: must be a finite number of seconds > 0")
+    assert stderr.count("\n") == 1 and not out.exists()
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "-0.5", "x", "", "nan", "inf", "1e999"])
+def test_a_bad_case_timeout_option_is_one_line_exit_2(tmp_path, value, capsys):
+    path = write_sweep(tmp_path, "case_timeout_s = 5\n")
+    out = tmp_path / "out"
+    code = cli_main(["batch", str(path), "--out", str(out), "--quiet", f"--case-timeout={value}"])
+    stderr = capsys.readouterr().err
+    assert code == 2 and stderr.startswith("tsfnn: error: --case-timeout: must be a finite number of seconds > 0")
+    assert stderr.count("\n") == 1 and not out.exists()
+
+
+def test_a_bad_case_timeout_argument_of_run_batch_names_the_option(tmp_path):
+    sweep = load_sweep(write_sweep(tmp_path, "[set]\nsim.duration = 0.1\n"))
+    out = tmp_path / "out"
+    for value in (0, -1.0, math.nan, math.inf, "5", True, 10**400):
+        with pytest.raises(ConfigError, match="^--case-timeout: must be a finite number of seconds > 0"):
+            run_batch(sweep, out, case_timeout_s=value, progress=False)
+    assert not out.exists()

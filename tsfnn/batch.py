@@ -28,6 +28,9 @@ A sweep file (TOML) names a base experiment and the overrides that make its case
 
     seeds = [0, 1, 2]                     # optional replicates (or repeats = 3 for seeds 0..2)
     seed_keys = ["sim.seed", "road.seed"] # which keys each seed sets (this is the default)
+    keep = "trajectories"                 # optional: what every case keeps (--keep overrides)
+    case_timeout_s = 600                  # optional: wall-time limit of one case's simulation, s (--case-timeout
+                                          # overrides); a case over it is a row with status "error"
 
 Cases = [[cases]] (or one unnamed case) x [grid] x [zip] x the case's own grid x seeds. Overrides of one case apply
 in the order base < [set] < [grid] < [zip] < the case's keys < the case's grid < seeds (a later layer wins on the
@@ -52,10 +55,11 @@ The batch folder (``run_batch``):
     DIR/results.parquet            one row per finished case, rewritten atomically from the above
     DIR/cases/<case_id>/           only with keep: trajectory.parquet (and recording.rrd)
 
-``results.parquet`` columns: ``case_id``, ``status`` ("ok" | "diverged" | "error"), ``error`` (one line, null when
-ok), ``wall_s`` (s, the case's time in its worker), ``name`` (the case name, null for unnamed cases),
-``controller.type``, every overridden dotted key (the resolved value: 1 written for a float key reads 1.0; a table
-value as inline TOML text; null where the key does not exist in that case), then every metric of
+``results.parquet`` columns: ``case_id``, ``status`` ("ok" | "diverged" | "error": an exception, or the case's
+``case_timeout_s`` reached), ``error`` (one line, null when ok), ``wall_s`` (s, the case's time in its worker),
+``name`` (the case name, null for unnamed cases), ``controller.type``, every overridden dotted key (the resolved
+value: 1 written for a float key reads 1.0; a table value as inline TOML text; null where the key does not exist
+in that case), then every metric of
 :func:`tsfnn.metrics.compute_metrics` (null for cases that did not finish: a diverged case's metrics over part of
 the run are not comparable with the others). The Parquet metadata ``tsfnn.override_keys``, ``tsfnn.metric_keys``
 and ``tsfnn.seed_keys`` (JSON lists) tell the report which column is which.
@@ -103,7 +107,8 @@ DEFAULT_SEED_KEYS = ("sim.seed", "road.seed")
 #: Cases in one sweep at most: each is validated before anything runs (about 1 ms each), and a typo such as
 #: repeats = 100000000000 must cost an error, not the memory of the machine.
 MAX_CASES = 100_000
-_SWEEP_KEYS = ("base", "name", "description", "set", "grid", "zip", "cases", "seeds", "repeats", "seed_keys", "keep")
+_SWEEP_KEYS = ("base", "name", "description", "set", "grid", "zip", "cases", "seeds", "repeats", "seed_keys", "keep",
+               "case_timeout_s")
 #: Per-case keys besides overrides.
 _CASE_KEYS = ("name", "grid", "keep")
 _ENGINES = ("local", "ray")
@@ -145,6 +150,7 @@ class Sweep:
     seed_keys: tuple[str, ...]  # the keys seeds set (empty without seeds)
     cases: tuple[Case, ...] = field(repr=False)
     keep: str | None = None  # the sweep file's ``keep``: what to keep per case when --keep does not say
+    case_timeout_s: float | None = None  # the sweep file's wall-time limit per case (s); --case-timeout overrides
 
     def __len__(self) -> int:
         return len(self.cases)
@@ -270,6 +276,7 @@ def sweep_from_mapping(data: dict[str, Any], base_dir: Path, *, path: Path | Non
     keep = data.get("keep")
     if keep is not None and keep not in ("trajectories", "recordings"):
         raise ConfigError("keep", f"must be \"trajectories\" or \"recordings\", got {keep!r}")
+    case_timeout_s = _check_timeout(data.get("case_timeout_s"), "case_timeout_s")
 
     base_data = read_toml(base)
     try:
@@ -367,7 +374,23 @@ def sweep_from_mapping(data: dict[str, Any], base_dir: Path, *, path: Path | Non
         seed_keys=seed_keys,
         cases=tuple(cases),
         keep=keep,
+        case_timeout_s=case_timeout_s,
     )
+
+
+def _check_timeout(value: Any, key: str) -> float | None:
+    """A wall-time limit in seconds: None (no limit) or a finite number > 0, as a float; else ConfigError(key)."""
+    if value is None:
+        return None
+    seconds = math.nan
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        try:
+            seconds = float(value)
+        except OverflowError:  # an int beyond float
+            pass
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise ConfigError(key, f"must be a finite number of seconds > 0 (leave it out for no limit), got {value!r}")
+    return seconds
 
 
 def _describe(cname, ci, n_specs, point, seed) -> str:
@@ -415,12 +438,36 @@ def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
 
-def run_case(case_id: str, mapping: dict[str, Any], keep: str | None = None) -> dict[str, Any]:
+class _CaseTimeout(Exception):
+    """Raised from simulate's progress callback when a case passes its wall-time limit (caught by run_case)."""
+
+
+def _timeout_watch(t0: float, limit: float, duration: float) -> Callable[[float], None]:
+    """simulate's progress callback that raises _CaseTimeout once ``limit`` s of wall time since ``t0`` are gone.
+
+    simulate calls it about every 1 % of the run (Python and compiled loops alike), so a case stops within about
+    1 % of its run past the limit. Not at the final call (fraction 1): the simulation is whole by then.
+    """
+
+    def check(fraction: float) -> None:
+        if fraction < 1.0 and time.perf_counter() - t0 > limit:
+            raise _CaseTimeout(f"timed out: case_timeout_s = {limit:g} s of wall time reached at "
+                               f"t = {fraction * duration:.6g} s of {duration:g} s")
+
+    return check
+
+
+def run_case(case_id: str, mapping: dict[str, Any], keep: str | None = None,
+             case_timeout_s: float | None = None) -> dict[str, Any]:
     """Simulate one case from its resolved mapping; return its record (never raises for a failing case).
 
     The record: ``case_id``, ``status``, ``error``, ``traceback``, ``wall_s``, ``metrics``, ``provenance`` and
     ``files`` (name -> bytes of the kept artefacts; the parent writes them, so that a remote Ray worker needs no
     access to the batch folder).
+
+    ``case_timeout_s``: a limit on the case's wall time, checked during the simulation (about every 1 % of the
+    run); past it the simulation stops and the record has status "error", the error ``timed out: ...`` (the limit
+    and the simulated time reached) and no traceback. The metrics after the simulation are not limited.
     """
     _warm_up()
     t0 = time.perf_counter()
@@ -431,7 +478,8 @@ def run_case(case_id: str, mapping: dict[str, Any], keep: str | None = None) -> 
         from .sim import simulate
 
         config = experiment_from_mapping(mapping)
-        traj = simulate(config)
+        watch = None if case_timeout_s is None else _timeout_watch(t0, case_timeout_s, config.sim.duration)
+        traj = simulate(config, progress=watch)
         from .diagnostics import diagnose
 
         diagnose(traj, config)  # the divergence's hint, and a divergence MuJoCo's reset would hide
@@ -443,6 +491,8 @@ def run_case(case_id: str, mapping: dict[str, Any], keep: str | None = None) -> 
             record["error"] = _one_line(traj.divergence.message())
         if keep in ("trajectories", "recordings"):
             files.update(_artefacts(traj, config, keep))
+    except _CaseTimeout as err:  # the user's limit, not a bug: no traceback
+        record["error"] = _one_line(str(err))
     except ConfigError as err:
         record["error"] = _one_line(f"invalid configuration: {err}")
     except Exception as err:  # noqa: BLE001: a case that raises is a row with its error; the batch goes on
@@ -725,7 +775,8 @@ def _provenance_driver() -> dict[str, Any]:
     return prov
 
 
-def _resolved_sweep_toml(sweep: Sweep, engine: str, workers: int | None, address: str | None, keep) -> str:
+def _resolved_sweep_toml(sweep: Sweep, engine: str, workers: int | None, address: str | None, keep,
+                         case_timeout_s: float | None = None) -> str:
     data: dict[str, Any] = {
         "sweep": {
             "name": sweep.name,
@@ -737,7 +788,9 @@ def _resolved_sweep_toml(sweep: Sweep, engine: str, workers: int | None, address
             "seed_keys": list(sweep.seed_keys),
         },
         "as_read": _as_read(sweep.raw),
-        "run": {"engine": engine, "workers": workers, "address": address, "keep": keep},
+        # case_timeout_s: the limit in force (--case-timeout, else the file's); absent: no limit
+        "run": {"engine": engine, "workers": workers, "address": address, "keep": keep,
+                "case_timeout_s": case_timeout_s},
         "provenance": _provenance_driver(),
     }
     data["case"] = [
@@ -815,6 +868,7 @@ def run_batch(
     address: str | None = None,
     resume: bool = False,
     keep: str | None = None,
+    case_timeout_s: float | None = None,
     progress: bool = True,
     mp_start_method: str = "forkserver",
 ) -> BatchResult:
@@ -826,11 +880,14 @@ def run_batch(
             address, ``workers`` caps the cases in flight).
         resume: skip the cases that ``out_dir/cases/<id>.json`` shows finished with status "ok" or "diverged" (a
             case is deterministic: a diverged case diverges again); cases with status "error" (an exception: a bug
-            or a missing package, since every config was validated) run again. Without it, a folder holding
-            results is an error.
+            or a missing package, since every config was validated; or a case past ``case_timeout_s``, which may
+            have been raised since) run again. Without it, a folder holding results is an error.
         keep: None, "trajectories" (``cases/<id>/trajectory.parquet``) or "recordings" (also ``recording.rrd``)
             for every case; None takes each case's ``keep`` from the sweep file (its ``[[cases]]`` table's, else the
             sweep's).
+        case_timeout_s: seconds of wall time each case's simulation may take (a finite number > 0); None takes
+            the sweep file's ``case_timeout_s`` (None there too: no limit). A case past it stops and is a row with
+            status "error" (``timed out: ...``); the batch goes on, and a resume runs it again.
         progress: a progress line on stderr.
         mp_start_method: of the local pool; "forkserver" (default) or "spawn". Never "fork": MuJoCo and fork don't mix.
 
@@ -843,6 +900,8 @@ def run_batch(
     kept = set(keep_of.values())
     keep = "recordings" if "recordings" in kept else ("trajectories" if "trajectories" in kept else None)
     _check_args(sweep, out_dir, engine, workers, keep, resume)
+    # --case-timeout overrides the file's case_timeout_s
+    timeout = _check_timeout(case_timeout_s, "--case-timeout") if case_timeout_s is not None else sweep.case_timeout_s
     if mp_start_method not in ("forkserver", "spawn"):
         raise ConfigError("mp_start_method", f"must be 'forkserver' or 'spawn', got {mp_start_method!r}")
     t0 = time.perf_counter()
@@ -861,7 +920,8 @@ def run_batch(
                 except (json.JSONDecodeError, KeyError):  # cannot happen with atomic writes; run it again
                     continue
                 # "ok" and "diverged" are results of the physics and would repeat; an "error" is an exception
-                # (a bug, a missing package: the configs were all validated), so a resume gives it another go.
+                # (a bug, a missing package: the configs were all validated) or a case_timeout_s reached (the
+                # limit may be higher now), so a resume gives it another go.
                 if row.get("status") != "error":
                     rows[cid] = row
     todo = [c for c in sweep.cases if c.case_id not in rows]
@@ -870,21 +930,22 @@ def run_batch(
     ray, ray_started = _connect_ray(workers, address) if engine == "ray" and todo else (None, False)
     try:
         return _run_batch_into(sweep, out_dir, cases_dir, results_path, rows, todo, skipped, t0, engine, workers,
-                               address, resume, keep, keep_of, progress, mp_start_method, ray)
+                               address, resume, keep, keep_of, timeout, progress, mp_start_method, ray)
     finally:
         if ray_started:
             ray.shutdown()
 
 
 def _run_batch_into(sweep, out_dir, cases_dir, results_path, rows, todo, skipped, t0, engine, workers, address,
-                    resume, keep, keep_of, progress, mp_start_method, ray) -> BatchResult:
+                    resume, keep, keep_of, timeout, progress, mp_start_method, ray) -> BatchResult:
     """run_batch once the arguments are checked and Ray (if used) is connected: from here on the folder is written."""
     cases_dir.mkdir(parents=True, exist_ok=True)
     if resume:
         _remove_stale_temporaries(out_dir)
     prog = _Progress(len(sweep.cases), skipped, progress)
 
-    atomic_write_text(out_dir / "sweep.resolved.toml", _resolved_sweep_toml(sweep, engine, workers, address, keep))
+    atomic_write_text(out_dir / "sweep.resolved.toml", _resolved_sweep_toml(sweep, engine, workers, address, keep,
+                                                                          timeout))
     order = {c.case_id: i for i, c in enumerate(sweep.cases)}
 
     def flush() -> None:
@@ -944,9 +1005,10 @@ def _run_batch_into(sweep, out_dir, cases_dir, results_path, rows, todo, skipped
         if todo:
             n = workers or os.cpu_count() or 1
             if engine == "local":
-                lost = _run_local(todo, min(n, len(todo)), keep_of, on_record, tick, mp_start_method, prog)
+                lost = _run_local(todo, min(n, len(todo)), keep_of, timeout, on_record, tick, mp_start_method,
+                                  prog)
             else:
-                lost = _run_ray(ray, todo, workers, keep_of, on_record, tick, prog)
+                lost = _run_ray(ray, todo, workers, keep_of, timeout, on_record, tick, prog)
     except KeyboardInterrupt:
         interrupted = True
         lost = len(sweep.cases) - len(rows)
@@ -1012,7 +1074,7 @@ class _SingleThreadedBlas:
                 os.environ[k] = v
 
 
-def _run_local(todo, workers, keep_of, on_record, tick, start_method, prog) -> int:
+def _run_local(todo, workers, keep_of, timeout, on_record, tick, start_method, prog) -> int:
     """Run on a ProcessPoolExecutor; returns the number of cases lost. Raises KeyboardInterrupt after cleanup."""
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -1031,7 +1093,7 @@ def _run_local(todo, workers, keep_of, on_record, tick, start_method, prog) -> i
             pool = ProcessPoolExecutor(max_workers=min(workers, len(queue)), mp_context=ctx, initializer=_init_worker,
                                        initargs=(os.getpid(),))
             try:
-                futures = {pool.submit(run_case, c.case_id, c.mapping, keep_of[c.case_id]): c for c in queue}
+                futures = {pool.submit(run_case, c.case_id, c.mapping, keep_of[c.case_id], timeout): c for c in queue}
                 queue = []
                 pending = set(futures)
                 while pending:
@@ -1155,7 +1217,7 @@ def _probe_ray_address(address: str) -> None:
                                        f"{reason}") from None
 
 
-def _run_ray(ray, todo, workers, keep_of, on_record, tick, prog) -> int:
+def _run_ray(ray, todo, workers, keep_of, timeout, on_record, tick, prog) -> int:
     """Run as Ray tasks on a connected Ray; returns the number of cases lost. Raises KeyboardInterrupt after cleanup."""
     remote = ray.remote(num_cpus=1, max_retries=_MAX_ATTEMPTS - 1)(run_case)
     limit = workers or len(todo)  # on a cluster (or a Ray already running) --workers caps the cases in flight
@@ -1166,7 +1228,7 @@ def _run_ray(ray, todo, workers, keep_of, on_record, tick, prog) -> int:
         while queue or in_flight:
             while queue and len(in_flight) < limit:
                 c = queue.pop(0)
-                in_flight[remote.remote(c.case_id, c.mapping, keep_of[c.case_id])] = c
+                in_flight[remote.remote(c.case_id, c.mapping, keep_of[c.case_id], timeout)] = c
             ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=1.0)
             for ref in ready:
                 case = in_flight.pop(ref)

@@ -2,14 +2,15 @@
 
     tsfnn run EXPERIMENT.toml --out DIR [--set section.key=value ...] [--no-record] [--no-figures]
     tsfnn batch SWEEP.toml --out DIR [--engine local|ray] [--workers N] [--address ADDR] [--resume]
-                [--keep trajectories|recordings]
+                [--keep trajectories|recordings] [--case-timeout SECONDS]
     tsfnn report DIR
     tsfnn view RUN_DIR | FILE.rrd
 
 Exit codes: 0 success; 2 invalid input (one line on stderr naming the key and the reason, nothing written);
 3 the simulation diverged (the message gives the time and the state; what was simulated is written);
-4 some cases of a batch failed (each is a row with its error); 1 some cases of a batch were lost (a worker died:
-run again with --resume), or tsfnn view found no display; 130 interrupted (what finished is kept).
+4 some cases of a batch failed (diverged, raised or timed out: each is a row with its error); 1 some cases of a
+batch were lost (a worker died: run again with --resume), or tsfnn view found no display; 130 interrupted (what
+finished is kept).
 """
 
 from __future__ import annotations
@@ -57,6 +58,9 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--resume", action="store_true", help="skip cases already finished in --out")
     b.add_argument("--keep", choices=("trajectories", "recordings"), default=None,
                    help="also keep per-case trajectories (and recordings)")
+    b.add_argument("--case-timeout", default=None, metavar="SECONDS",
+                   help="wall-time limit of each case's simulation (overrides the sweep's case_timeout_s); a case "
+                        "past it is a row with status error, the batch goes on, --resume runs it again")
     b.add_argument("--quiet", action="store_true", help="no progress output")
 
     rep = sub.add_parser("report", help="tabulate and plot a batch folder")
@@ -142,11 +146,18 @@ def _cmd_batch(args) -> int:
 
     if args.workers is not None and args.workers < 1:
         raise ConfigError("--workers", f"must be >= 1, got {args.workers}")
+    case_timeout_s = None
+    if args.case_timeout is not None:  # a number here; run_batch checks it is finite and > 0
+        try:
+            case_timeout_s = float(args.case_timeout)
+        except ValueError:
+            raise ConfigError("--case-timeout",
+                              f"must be a finite number of seconds > 0, got {args.case_timeout!r}") from None
     sweep = load_sweep(args.sweep)
     _check_out_dir(args.out)
     result = run_batch(
         sweep, args.out, engine=args.engine, workers=args.workers, address=args.address,
-        resume=args.resume, keep=args.keep, progress=not args.quiet,
+        resume=args.resume, keep=args.keep, case_timeout_s=case_timeout_s, progress=not args.quiet,
     )
     return result.exit_code  # 130 interrupted, 4 some cases failed, 1 some lost (resume), else 0
 
