@@ -35,7 +35,8 @@ import mujoco
 import numpy as np
 
 
-#: Return codes of the compiled loop (``controllers.tsfnn.closed_loop_d``).
+#: Return codes of the compiled loop (``controllers.tsfnn.closed_loop_d``). They are frozen into that loop's disk
+#: cache, which numba invalidates by controllers/tsfnn.py only: after changing them, touch that file.
 DONE, STATE_LIMIT, NAN_COMMAND, BAD_QACC = 0, 1, 2, 3
 
 
