@@ -479,10 +479,7 @@ def run_case(case_id: str, mapping: dict[str, Any], keep: str | None = None,
 
         config = experiment_from_mapping(mapping)
         watch = None if case_timeout_s is None else _timeout_watch(t0, case_timeout_s, config.sim.duration)
-        traj = simulate(config, progress=watch)
-        from .diagnostics import diagnose
-
-        diagnose(traj, config)  # the divergence's hint, and a divergence MuJoCo's reset would hide
+        traj = simulate(config, progress=watch)  # a divergence comes with its hint (diagnostics.diagnose)
         if traj.divergence is None:
             record["status"] = "ok"
             record["metrics"] = {k: float(v) for k, v in compute_metrics(traj, config).items()}

@@ -127,9 +127,6 @@ def _cmd_run(args) -> int:
     from .sim import simulate
 
     traj = simulate(config, progress=_Progress(f"simulating {config.sim.duration:g} s", not args.quiet))
-    from .diagnostics import diagnose
-
-    diagnose(traj, config)  # the divergence's hint, and a divergence MuJoCo's reset would hide
     metrics = write_run(traj, config, out, record=not args.no_record, figures=not args.no_figures)
     if traj.divergence is not None:
         print(f"tsfnn: {traj.divergence.message()}; {len(traj)} rows kept in {out}", file=sys.stderr)

@@ -49,6 +49,15 @@ from .config import ExperimentConfig, require
 from .controllers import Controller, build_controller
 from .plant import COEFFICIENTS, QuarterCar
 from .road import make_road
+from . import _fastloop
+
+#: Why a run stopped (the divergence reasons every loop gives, the compiled one by its return code).
+_NAN_COMMAND = "the controller returned NaN"
+_BAD_QACC = "MuJoCo reported a bad acceleration (mjWARN_BADQACC)"
+
+
+def _state_limit(lim: float) -> str:
+    return f"|state| exceeds sim.divergence_limit = {lim:g}"
 
 __all__ = ["Trajectory", "Divergence", "simulate", "COLUMNS", "MEASURED_COLUMNS", "BUMP_COLUMN"]
 
@@ -191,7 +200,7 @@ def _nonideal_loop(config, plant, controller, t, z_r, dz_r, fault_steps, x_log, 
         x[2] = qpos[iu]
         x[3] = qvel[iuv]
         if not (abs(x[0]) <= lim and abs(x[1]) <= lim and abs(x[2]) <= lim and abs(x[3]) <= lim):
-            divergence = Divergence(float(t[k]), tuple(float(v) for v in x), f"|state| exceeds sim.divergence_limit = {lim:g}")
+            divergence = Divergence(float(t[k]), tuple(float(v) for v in x), _state_limit(lim))
             break
         if sensing and k % ps == 0:
             sensor_pos(model, data)  # jointpos, jointvel read x_k now (sensordata is otherwise a step old)
@@ -209,7 +218,7 @@ def _nonideal_loop(config, plant, controller, t, z_r, dz_r, fault_steps, x_log, 
                 u_cmd = float(compute(float(t[k]), x, u_prev))
             u_sat = u_max if u_cmd > u_max else (-u_max if u_cmd < -u_max else u_cmd)
             if u_sat != u_sat:  # NaN command
-                divergence = Divergence(float(t[k]), tuple(float(v) for v in x), "the controller returned NaN")
+                divergence = Divergence(float(t[k]), tuple(float(v) for v in x), _NAN_COMMAND)
                 break
             if not rate:
                 ctrl[0] = u_sat
@@ -217,7 +226,7 @@ def _nonideal_loop(config, plant, controller, t, z_r, dz_r, fault_steps, x_log, 
             if n_sig:
                 sig = controller.signals()
             if badqacc.number:
-                divergence = Divergence(float(t[k]), tuple(float(v) for v in x), "MuJoCo reported a bad acceleration (mjWARN_BADQACC)")
+                divergence = Divergence(float(t[k]), tuple(float(v) for v in x), _BAD_QACC)
                 break
             if progress is not None and k % report_every < every:
                 progress(k / n)
@@ -264,8 +273,6 @@ def _tire_load(static: float, K_t: np.ndarray, C_t: np.ndarray, cols: dict[str, 
 def _compiled_ideal_args(controller: Controller, n_sig: int) -> tuple | None:
     """(compiled loop, its kernel's arguments) when the controller offers its ideal loop compiled whole
     (``compiled_loop()``, see tsfnn/_fastloop.py) and it is enabled, else None."""
-    from . import _fastloop
-
     if not _fastloop.STATUS.enabled:
         return None
     offer = getattr(controller, "compiled_loop", None)
@@ -282,8 +289,6 @@ def _compiled_ideal_loop(compiled, plant, t, z_r, dz_r, fault_steps, every, u_ma
     Chunks end at each fault row (the fault is applied in Python, then the coefficients are logged as below) and,
     with ``progress``, every ``report_every`` rows.
     """
-    from . import _fastloop
-
     run, kernel_args = compiled
     mj_args = _fastloop.arrays(plant)
     n = t.size
@@ -292,25 +297,22 @@ def _compiled_ideal_loop(compiled, plant, t, z_r, dz_r, fault_steps, every, u_ma
     next_fault = 0
     k = 0
     for end in ends:
-        while next_fault < len(fault_steps) and fault_steps[next_fault][0] == k:
-            plant.apply_fault(fault_steps[next_fault][1].factors)
-            next_fault += 1
-            if next_fault == len(fault_steps) or fault_steps[next_fault][0] != k:
-                coef_from.append((k, plant.coefficient_vector()))
+        if next_fault < len(fault_steps) and fault_steps[next_fault][0] == k:
+            while next_fault < len(fault_steps) and fault_steps[next_fault][0] == k:
+                plant.apply_fault(fault_steps[next_fault][1].factors)
+                next_fault += 1
+            coef_from.append((k, plant.coefficient_vector()))
         if end <= k:
             continue
         k, code = run(*mj_args, t, z_r, dz_r, every, u_max, lim, k, end, x_log, ddz_s, u_cmd_log, u_log, sig_log,
                       *kernel_args, x, state)
-        if code != _fastloop.DONE:
+        if code == _fastloop.STATE_LIMIT:  # stopped before the control step: the state is in qpos, qvel
             qpos, qvel = plant.data.qpos, plant.data.qvel
-            if code == _fastloop.STATE_LIMIT:
-                xk = (float(qpos[plant._ia]), float(qvel[plant._ia_v]), float(qpos[plant._iu]),
-                      float(qvel[plant._iu_v]))
-                return k, Divergence(float(t[k]), xk, f"|state| exceeds sim.divergence_limit = {lim:g}")
-            xk = tuple(float(v) for v in x)
-            if code == _fastloop.NAN_COMMAND:
-                return k, Divergence(float(t[k]), xk, "the controller returned NaN")
-            return k, Divergence(float(t[k]), xk, "MuJoCo reported a bad acceleration (mjWARN_BADQACC)")
+            xk = (float(qpos[plant._ia]), float(qvel[plant._ia_v]), float(qpos[plant._iu]), float(qvel[plant._iu_v]))
+            return k, Divergence(float(t[k]), xk, _state_limit(lim))
+        if code != _fastloop.DONE:
+            reason = _NAN_COMMAND if code == _fastloop.NAN_COMMAND else _BAD_QACC
+            return k, Divergence(float(t[k]), tuple(float(v) for v in x), reason)
         if progress is not None and k < n:
             progress(k / n)
     return k, None
@@ -424,7 +426,7 @@ def simulate(
                 x2 = qp[iu]
                 x3 = qv[iuv]
                 if not (nlim <= x0 <= lim and nlim <= x1 <= lim and nlim <= x2 <= lim and nlim <= x3 <= lim):
-                    divergence = Divergence(float(t[k]), (x0, x1, x2, x3), f"|state| exceeds sim.divergence_limit = {lim:g}")
+                    divergence = Divergence(float(t[k]), (x0, x1, x2, x3), _state_limit(lim))
                     break
                 if k % every == 0:
                     x[0] = x0
@@ -434,7 +436,7 @@ def simulate(
                     u_cmd = float(compute(float(t[k]), x, u_prev))
                     u = u_max if u_cmd > u_max else (-u_max if u_cmd < -u_max else u_cmd)
                     if u != u:  # NaN command
-                        divergence = Divergence(float(t[k]), tuple(float(v) for v in x), "the controller returned NaN")
+                        divergence = Divergence(float(t[k]), tuple(float(v) for v in x), _NAN_COMMAND)
                         break
                     ctrl[0] = u
                     u_prev = u
@@ -444,7 +446,7 @@ def simulate(
                     if n_sig:
                         sig_log[held] = controller.signals()
                     if badqacc.number:
-                        divergence = Divergence(float(t[k]), tuple(float(v) for v in x), "MuJoCo reported a bad acceleration (mjWARN_BADQACC)")
+                        divergence = Divergence(float(t[k]), tuple(float(v) for v in x), _BAD_QACC)
                         break
                     if progress is not None and k % report_every < every:
                         progress(k / n)
