@@ -7,6 +7,8 @@ message. Skipped where numba is not installed (the Python loop then is the only 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -17,6 +19,8 @@ from tsfnn.controllers import tsfnn as tsfnn_mod
 
 pytest.importorskip("numba")
 from tsfnn import _numba  # noqa: E402
+
+PAPER = Path(__file__).resolve().parents[1] / "experiments" / "paper.toml"
 
 pytestmark = pytest.mark.skipif(
     bool(_numba.loop_unavailable()), reason=f"no compiled loop: {_numba.loop_unavailable()}"
@@ -203,3 +207,39 @@ def test_the_environment_switch_turns_numba_off():
         cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
     ).stdout
     assert out.strip() == "True False numpy None False"
+
+
+def test_unset_switch_runs_numba_only_for_runs_long_enough(tmp_path):
+    """TSFNN_NUMBA unset: a run shorter than NUMBA_MIN_PERIODS control periods never imports numba (its start-up would
+    dominate it) and is the numpy path's run bit for bit; a longer one runs compiled; a controller built outside a
+    run uses numba. Fresh processes: the choice must not depend on what a process loaded before."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np; from tsfnn.config import load_experiment; from tsfnn.sim import Simulation; "
+        "from tsfnn.controllers import tsfnn as m; "
+        f"n = m.NUMBA_MIN_PERIODS; short = load_experiment({str(PAPER)!r}, overrides=['sim.duration=0.2']); "
+        "s = Simulation(short); s.run(); np.save(sys.argv[1], s.trajectory()['u']); "
+        "print(s.controller.backend, s.compiled, 'numba' in sys.modules); "
+        "long = load_experiment("
+        f"{str(PAPER)!r}, overrides=[f'sim.duration={{n * 0.001}}']); s = Simulation(long); "
+        "print(s.controller.backend, s.compiled); "
+        "print(m.TSFNNController(m.Config(), long.plant, 0.001).backend)"
+    )
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = {k: v for k, v in os.environ.items() if k != "TSFNN_NUMBA"}
+    auto, forced = tmp_path / "auto.npy", tmp_path / "numpy.npy"
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(auto)], env=env, capture_output=True, text=True, check=True, cwd=root
+    ).stdout.split("\n")
+    assert out[:3] == ["numpy False False", "numba True", "numba"]
+    subprocess.run(
+        [sys.executable, "-c", code, str(forced)],
+        env={**env, "TSFNN_NUMBA": "0"},
+        capture_output=True,
+        check=True,
+        cwd=root,
+    )
+    assert np.array_equal(np.load(auto), np.load(forced))

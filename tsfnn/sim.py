@@ -58,7 +58,7 @@ import numpy as np
 
 from .config import ExperimentConfig
 from .controllers import build_controller, instance_config
-from .controllers.base import PerCorner
+from .controllers.base import RUN_PERIODS, PerCorner
 from .diagnostics import diagnose
 from .plant import COEFFICIENTS
 from .results import BUMP_COLUMN, COLUMNS, MEASURED_COLUMNS, Divergence, Trajectory, vehicle_columns
@@ -156,15 +156,20 @@ class Simulation:
         road = make_road(config.road, config.vehicle.track_front) if self.vehicle else make_road(config.road)
         self.ran = config  # the trajectory's config: a controller object given here is named by its class
         whole = getattr(config.controller, "design", "corner") == "vehicle"
-        if controller is None and self.vehicle and whole:  # designed on the whole vehicle (its build_vehicle)
-            module = sys.modules[type(config.controller).__module__]
-            controller = module.build_vehicle(config.controller, plant, sim_cfg.control_period)
-        elif controller is None and self.vehicle:  # each corner's quarter-car controller on its corner
-            controller = PerCorner(
-                lambda p, T: build_controller(config.controller, p, T), plant, sim_cfg.control_period
-            )
-        elif controller is None:
-            controller = build_controller(config.controller, plant_cfg, sim_cfg.control_period)
+        if controller is None:
+            building = RUN_PERIODS.set(-(-sim_cfg.n_steps // sim_cfg.control_every))  # the control rows of the run
+            try:
+                if self.vehicle and whole:  # designed on the whole vehicle (its build_vehicle)
+                    module = sys.modules[type(config.controller).__module__]
+                    controller = module.build_vehicle(config.controller, plant, sim_cfg.control_period)
+                elif self.vehicle:  # each corner's quarter-car controller on its corner
+                    controller = PerCorner(
+                        lambda p, T: build_controller(config.controller, p, T), plant, sim_cfg.control_period
+                    )
+                else:
+                    controller = build_controller(config.controller, plant_cfg, sim_cfg.control_period)
+            finally:
+                RUN_PERIODS.reset(building)
         else:
             self.ran = dataclasses.replace(config, controller=instance_config(controller))
         self.controller = controller

@@ -31,6 +31,10 @@ Optional:
   the physics step times (the values the loop writes under the wheel) and the last value beyond the table. A
   controller without the method is run exactly as before: the hook changes nothing else.
 
+While :class:`tsfnn.sim.Simulation` builds its controller, :data:`RUN_PERIODS` holds the run's length in control
+periods (``RUN_PERIODS.get()``; None outside a Simulation). A controller may choose its implementation by it, never
+its law: the T-S FNN runs its grid on numba only for a run long enough to be worth numba's start-up.
+
 :class:`Controller` below is a convenient base class, not a requirement: any object with ``compute`` works, and
 the loop reads the optional members with ``getattr``. :class:`PerCorner` runs a quarter-car controller on each
 corner of a vehicle.
@@ -38,11 +42,15 @@ corner of a vehicle.
 
 from __future__ import annotations
 
+import contextvars
 from typing import Callable
 
 import numpy as np
 
-__all__ = ["Controller", "PerCorner", "RoadAhead"]
+__all__ = ["Controller", "PerCorner", "RoadAhead", "RUN_PERIODS"]
+
+#: The length, in control periods, of the run whose controller is being built (see the module docstring).
+RUN_PERIODS: contextvars.ContextVar[int | None] = contextvars.ContextVar("tsfnn_run_periods", default=None)
 
 #: ``road_ahead(t, tau_s) -> (z_r, dz_r)``: the road preview given to ``attach_road`` (see the module docstring).
 RoadAhead = Callable[[float, np.ndarray], tuple[np.ndarray, np.ndarray]]

@@ -63,7 +63,8 @@ Implementations, chosen once when the controller is built (``backend``), all of 
 - ``numpy``: the grid in its Kronecker form with deferred rank-1 updates (:meth:`~TSFNNController._compute_grid`),
   or the 5 diagonal rules densely (:meth:`~TSFNNController._compute_dense`);
 - ``numba``: the grid's compiled kernel (:func:`tsfnn._numba.grid_step`), used for the grid when numba is installed
-  and ``TSFNN_NUMBA`` is not ``0``; with Gaussian sets the loop may run it compiled whole (:meth:`compiled_kernel`).
+  and the run is long enough to be worth its start-up (:class:`_Flag`: ``TSFNN_NUMBA``, :data:`NUMBA_MIN_PERIODS`);
+  with Gaussian sets the loop may run it compiled whole (:meth:`compiled_kernel`).
 """
 
 from __future__ import annotations
@@ -81,7 +82,7 @@ from ..configtools import ConfigError, require
 from ..fuzzy import DEFAULT_RANGE, N_INPUTS, N_TERMS, Partition, RuleBase
 from ..identification import WindowLeastSquares, one_period_regression
 from ..reference import A_HAT_SIGNALS, input_matrix
-from .base import Controller
+from .base import RUN_PERIODS, Controller
 
 __all__ = [
     "Config",
@@ -307,14 +308,30 @@ def _step2(e_delta_j: float, k_j: float, gamma_j: float) -> float:
 # --------------------------------------------------------------------------------------------- numba
 
 
+#: The shortest run, in control periods, whose T-S FNN grid runs on numba when ``TSFNN_NUMBA`` is unset. numba's
+#: start-up (its import, the scipy BLAS it loads, the cached kernels: about 0.9 s per process, measured on the 2-core
+#: machine) is then at most a few times what the numpy path costs more over the run (about 40 us per control period:
+#: 4.45x against 1.54x the bare loop): shorter runs are checks and smoke runs, which the numpy path starts faster.
+NUMBA_MIN_PERIODS = 5000
+
+
 class _Flag:
-    """``available``: numba is installed; ``enabled``: the grid uses its compiled kernel (``TSFNN_NUMBA=0`` turns it
-    off, for the tests that compare it with the numpy path). Looked up without importing numba: that happens when a
-    grid controller is built (tsfnn._numba)."""
+    """``available``: numba is installed. ``TSFNN_NUMBA`` chooses: ``0`` never numba (the tests that compare the
+    paths), ``1`` always, unset: numba for a controller built outside a run and for a run of at least
+    :data:`NUMBA_MIN_PERIODS` control periods (``RUN_PERIODS``, tsfnn.controllers.base), the numpy path below. The
+    choice depends on the run's config alone, never on what the process loaded before, so a run is the same in a
+    batch and alone. Looked up without importing numba: that happens when a grid controller is built with it."""
 
     def __init__(self) -> None:
         self.available = importlib.util.find_spec("numba") is not None
-        self.enabled = self.available and os.environ.get("TSFNN_NUMBA", "1") != "0"
+        mode = os.environ.get("TSFNN_NUMBA", "")
+        self.enabled = self.available and mode != "0"
+        self.forced = self.enabled and mode == "1"
+
+    def wanted(self, run_periods: int | None) -> bool:
+        """Whether a grid controller built for a run of ``run_periods`` control periods (None: outside a run) uses
+        numba."""
+        return self.enabled and (self.forced or run_periods is None or run_periods >= NUMBA_MIN_PERIODS)
 
 
 NUMBA = _Flag()
@@ -390,8 +407,8 @@ class TSFNNController(Controller):
             self.compute = self._compute_reference
         elif config.rules == "grid":
             self._init_grid()
-            self.backend = "numba" if NUMBA.enabled else "numpy"
-            if NUMBA.enabled:
+            self.backend = "numba" if NUMBA.wanted(RUN_PERIODS.get()) else "numpy"
+            if self.backend == "numba":
                 from .. import _numba  # only here: numba is imported when a T-S FNN grid runs with it
 
                 # the symmetric mode (tsfnn._numba) where every update is symmetric: r = 0 and the law with e
