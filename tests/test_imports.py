@@ -141,3 +141,29 @@ def test_a_run_imports_only_what_it_needs():
     assert "tsfnn.sim" in loaded and "tsfnn.metrics" in loaded  # the run did run
     for name in ("rerun", "matplotlib", "scipy.signal", "pandas", "tsfnn.controllers.tsfnn", "tsfnn.recording"):
         assert name not in loaded, name
+
+
+def test_a_batch_process_imports_no_pandas(tmp_path):
+    """The batch's own process (sweep, pool, results.parquet) imports no pandas: its columns are built from buffers
+    (tsfnn.tablemeta.column), since ``pa.array`` imports pandas wherever it is installed."""
+    import subprocess
+    import sys
+
+    paper = PACKAGE.parent / "experiments" / "paper.toml"
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(
+        f'base = "{paper.as_posix()}"\n[set]\n"sim.duration" = 0.02\n"controller.type" = "skyhook"\n'
+        '[grid]\n"controller.c_sky" = [1000.0, 2000.0]\n'
+    )
+    code = (
+        "import sys\nfrom tsfnn.cli import main\n"
+        "assert main(['batch', sys.argv[1], '--out', sys.argv[2], '--workers', '1', '--quiet']) == 0\n"
+        "print(' '.join(sorted(sys.modules)))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(sweep), str(tmp_path / "b")], capture_output=True, text=True, timeout=300
+    )
+    assert out.returncode == 0, out.stderr
+    loaded = set(out.stdout.split())
+    assert "tsfnn.batch.results" in loaded and (tmp_path / "b" / "results.parquet").is_file()
+    assert "pandas" not in loaded

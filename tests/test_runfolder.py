@@ -290,3 +290,37 @@ def test_readme_states_the_first_run_compile_and_the_sign_of_u():
     assert "u > 0 pushes the chassis up and the wheel down" in text
     assert re.search(r"first run .{0,200}compil", text, re.IGNORECASE)
     assert "docs/design.md" in text
+
+
+@pytest.mark.parametrize(
+    "values, kind",
+    [
+        (["a", None, "ünï", ""], "string"),
+        ([1.5, None, -2.0], "float64"),
+        ([1, 2, None], "float64"),
+        ([None, None], "string"),
+        ([1.5, None, 3], None),
+        ([3, None, -4], None),
+        ([True, False, None], None),
+        (["x", None, "yz"], None),
+        ([None, None], None),
+    ],
+)
+def test_arrow_columns_from_buffers_equal_pa_array(values, kind):
+    import pyarrow as pa
+
+    from tsfnn.tablemeta import column
+
+    typ = {"string": pa.string(), "float64": pa.float64(), None: None}[kind]
+    expected = pa.array(values, type=typ)
+    if expected.type == pa.null():
+        expected = pa.array(values, type=pa.string())
+    got = column(values, kind)
+    got.validate(full=True)
+    assert got.type == expected.type and got.equals(expected)
+
+
+def test_arrow_column_of_mixed_types_is_left_to_the_caller():
+    from tsfnn.tablemeta import column
+
+    assert column([1, "a"]) is None and column([True, 1]) is None

@@ -28,7 +28,6 @@ import shutil
 import tempfile
 from pathlib import Path
 
-import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -38,7 +37,7 @@ from .metrics import compute_metrics
 from .provenance import git_commit, provenance
 from .results import vehicle_columns
 from .sim import COLUMNS, Trajectory
-from .tablemeta import TRAJECTORY_UNITS, annotate
+from .tablemeta import TRAJECTORY_UNITS, annotate, float64_column
 
 __all__ = ["write_run", "check_run_folder", "RUN_FILES", "provenance", "git_commit", "trajectory_table", "json_safe"]
 
@@ -72,14 +71,6 @@ def trajectory_table(traj: Trajectory, config: ExperimentConfig | None = None, l
     names = COLUMNS + tuple(c for c in traj.column_names if c not in COLUMNS)
     table = pa.Table.from_arrays([float64_column(traj.columns[c]) for c in names], names=list(names))
     return annotate(table, TRAJECTORY_UNITS, **identity)
-
-
-def float64_column(values) -> pa.Array:
-    """A float64 Arrow column over the array's own memory. Built from its buffer because ``pa.array`` asks whether
-    the values are a pandas Series, which imports pandas (about 0.3 s of every run's start-up) wherever it is
-    installed."""
-    values = np.ascontiguousarray(values, dtype=np.float64)
-    return pa.Array.from_buffers(pa.float64(), len(values), [None, pa.py_buffer(values)])
 
 
 def check_run_folder(path: str | Path, overwrite: bool = False) -> Path:

@@ -18,10 +18,55 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-__all__ = ["TRAJECTORY_UNITS", "METADATA_KEY", "annotate", "read_table_metadata"]
+__all__ = ["TRAJECTORY_UNITS", "METADATA_KEY", "annotate", "column", "float64_column", "read_table_metadata"]
+
+
+def float64_column(values) -> pa.Array:
+    """A float64 Arrow column over the array's own memory. Built from its buffer because ``pa.array`` asks whether
+    the values are a pandas Series, which imports pandas (0.3-0.8 s of a process's start-up) wherever it is
+    installed."""
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    return pa.Array.from_buffers(pa.float64(), len(values), [None, pa.py_buffer(values)])
+
+
+def column(values: list, kind: str | None = None) -> pa.Array | None:
+    """An Arrow column of Python scalars, None for a null, built from its buffers as :func:`float64_column` (no
+    pandas). ``kind``: "float64" (numbers) or "string"; None infers what ``pa.array`` would for the scalars of a
+    results table: all bool -> bool, all int -> int64, numbers -> float64, all str -> string, no value -> string;
+    anything else None (the caller writes each value's text)."""
+    n = len(values)
+    valid = np.array([v is not None for v in values], dtype=bool)
+    present = [v for v in values if v is not None]
+    if kind is None:
+        if all(isinstance(v, bool) for v in present) and present:
+            kind = "bool"
+        elif all(isinstance(v, int) and not isinstance(v, bool) for v in present) and present:
+            kind = "int64"
+        elif all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in present) and present:
+            kind = "float64"
+        elif all(isinstance(v, str) for v in present):
+            kind = "string"
+        else:
+            return None
+    bitmap = None if valid.all() else pa.py_buffer(np.packbits(valid, bitorder="little"))
+    null_count = n - int(valid.sum())
+    if kind == "string":
+        data = [v.encode() if v is not None else b"" for v in values]
+        offsets = np.zeros(n + 1, dtype=np.int32)
+        np.cumsum([len(b) for b in data], out=offsets[1:])
+        buffers = [bitmap, pa.py_buffer(offsets), pa.py_buffer(b"".join(data))]
+        return pa.Array.from_buffers(pa.string(), n, buffers, null_count)
+    if kind == "bool":
+        bits = np.packbits(np.array([bool(v) for v in values], dtype=bool), bitorder="little")
+        return pa.Array.from_buffers(pa.bool_(), n, [bitmap, pa.py_buffer(bits)], null_count)
+    typ, dtype = (pa.int64(), np.int64) if kind == "int64" else (pa.float64(), np.float64)
+    data = np.array([v if v is not None else 0 for v in values], dtype=dtype)
+    return pa.Array.from_buffers(typ, n, [bitmap, pa.py_buffer(data)], null_count)
+
 
 #: The schema metadata key of tsfnn's JSON object.
 METADATA_KEY = b"tsfnn"

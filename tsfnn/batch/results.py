@@ -89,7 +89,7 @@ def _table(rows: list[dict[str, Any]], override_keys: Iterable[str], seed_keys: 
     """The results table: fixed columns, overridden keys, metrics (a union over the rows, first-seen order)."""
     import pyarrow as pa
 
-    from ..tablemeta import annotate
+    from ..tablemeta import annotate, column
 
     override_keys = [k for k in override_keys if k not in FIXED_COLUMNS]
     metric_keys: dict[str, None] = {}
@@ -98,28 +98,17 @@ def _table(rows: list[dict[str, Any]], override_keys: Iterable[str], seed_keys: 
             if k.startswith("metric:"):
                 metric_keys.setdefault(k[len("metric:") :], None)
     cols: dict[str, Any] = {}
-    for name, typ in (
-        ("case_id", pa.string()),
-        ("status", pa.string()),
-        ("error", pa.string()),
-        ("wall_s", pa.float64()),
-        ("name", pa.string()),
-        ("label", pa.string()),
-        ("controller.type", pa.string()),
-    ):
-        cols[name] = pa.array([r.get(name) for r in rows], type=typ)
+    for name in FIXED_COLUMNS:
+        cols[name] = column([r.get(name) for r in rows], "float64" if name == "wall_s" else "string")
     for key in override_keys:
         values = [r.get(key) for r in rows]
-        try:
-            cols[key] = pa.array(values)
-        except (pa.ArrowInvalid, pa.ArrowTypeError):  # mixed types: the text of each value
-            cols[key] = pa.array([None if v is None else str(v) for v in values], type=pa.string())
-        if cols[key].type == pa.null():
-            cols[key] = pa.array(values, type=pa.string())
+        cols[key] = column(values)
+        if cols[key] is None:  # mixed types: the text of each value
+            cols[key] = column([None if v is None else str(v) for v in values], "string")
     for key in metric_keys:
         if key in cols:
             raise RuntimeError(f"metric {key!r} has the name of a results column")  # a bug in tsfnn
-        cols[key] = pa.array([json_safe(r.get(f"metric:{key}")) for r in rows], type=pa.float64())
+        cols[key] = column([json_safe(r.get(f"metric:{key}")) for r in rows], "float64")
     meta = {
         b"tsfnn.override_keys": json.dumps(override_keys).encode(),
         b"tsfnn.metric_keys": json.dumps(list(metric_keys)).encode(),

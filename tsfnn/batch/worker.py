@@ -139,12 +139,18 @@ def _warm_up() -> None:
         return
     _WARM = True
     try:
+        from ..controllers.tsfnn import NUMBA
         from ..metrics import compute_metrics
         from ..sim import simulate
 
-        for controller in ({"type": "passive"}, {"type": "tsfnn"}):
-            config = experiment_from_mapping({"sim": {"duration": 0.01}, "controller": controller})
-            compute_metrics(simulate(config), config)
+        # the T-S FNN on numba even for this short run (NUMBA.forced): the cases long enough to use it find it loaded
+        forced, NUMBA.forced = NUMBA.forced, NUMBA.enabled
+        try:
+            for controller in ({"type": "passive"}, {"type": "tsfnn"}):
+                config = experiment_from_mapping({"sim": {"duration": 0.01}, "controller": controller})
+                compute_metrics(simulate(config), config)
+        finally:
+            NUMBA.forced = forced
         provenance()  # its versions and git commit, once for every worker forked from here
     except Exception:  # noqa: BLE001: only a warm-up; the case itself reports any real problem
         pass
