@@ -5,8 +5,10 @@
 Runs, alternately and ``--repeats`` times each, the bare process ``python -c "import mujoco, numpy"`` and ``tsfnn run
 experiments/paper.toml --set sim.duration=0.5 --no-record --no-figures --quiet`` into a fresh temporary folder (the
 T-S FNN of the paper unless ``--set`` says otherwise), on the T-S FNN's numpy path (``TSFNN_NUMBA=0``: what the
-README's main command installs) and, when numba is installed, its numba path, and prints the best wall time of each
-and their ratio to the bare process (the target of issue 16: within 2.5x), with the load average beside it (the
+README's main command installs) and, when numba is installed, with ``TSFNN_NUMBA`` unset (the default: numba only for
+runs of at least ``NUMBA_MIN_PERIODS`` control periods, so this run stays on numpy) and with numba forced
+(``TSFNN_NUMBA=1``: the start-up a long run pays), and prints the best wall time of each and their ratio to the bare
+process (the target of issue 16: within 2.5x), with the load average beside it (the
 machine is shared; only the ratio of the same run means anything). One untimed run of each first, so the numba
 cache is built and the files are in the page cache. ``--imports`` adds the ten slowest imports of one run of each
 (``python -X importtime``).
@@ -60,10 +62,14 @@ def main() -> None:
     ap.add_argument("--set", dest="sets", action="append", default=[], help="an override for the tsfnn run")
     ap.add_argument("--imports", action="store_true", help="also list the slowest top-level imports")
     args = ap.parse_args()
-    # The T-S FNN's two paths: numpy (the README's main command installs no numba) and, with the speed extra, numba.
-    variants = {"numpy path (TSFNN_NUMBA=0)": {**os.environ, "TSFNN_NUMBA": "0"}}
+    # The T-S FNN's paths: numpy (the README's main command installs no numba); with the speed extra the default
+    # (numba only from NUMBA_MIN_PERIODS control periods on: a 0.5 s run stays on numpy) and numba forced, whose
+    # start-up is what a run from NUMBA_MIN_PERIODS on pays.
+    env = {k: v for k, v in os.environ.items() if k != "TSFNN_NUMBA"}
+    variants = {"numpy path (TSFNN_NUMBA=0)": {**env, "TSFNN_NUMBA": "0"}}
     if importlib.util.find_spec("numba") is not None:
-        variants["numba path (speed extra)"] = dict(os.environ)
+        variants["speed extra, default"] = env
+        variants["numba forced (TSFNN_NUMBA=1)"] = {**env, "TSFNN_NUMBA": "1"}
     with tempfile.TemporaryDirectory() as tmp:
         runs = iter(range(10**6))
 
@@ -80,7 +86,7 @@ def main() -> None:
         print(f"load average {os.getloadavg()[0]:.1f} (2 cores shared); best of {args.repeats}")
         print(f"python -c 'import mujoco, numpy'               {min(bare):6.2f} s")
         for name, times in ours.items():
-            print(f"tsfnn run {args.duration:g} s, {name:28s} {min(times):6.2f} s  {min(times) / min(bare):.2f}x")
+            print(f"tsfnn run {args.duration:g} s, {name:30s} {min(times):6.2f} s  {min(times) / min(bare):.2f}x")
         print("target 2.5x")
         if args.imports:
             for name, env in variants.items():
