@@ -203,3 +203,84 @@ def test_the_environment_switch_turns_numba_off():
         cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
     ).stdout
     assert out.strip() == "True False numpy None False"
+
+
+# --------------------------------------------------------------------------------------------- the linear law (hinf)
+
+hinf_mod = pytest.importorskip("tsfnn.controllers.hinf")
+pytest.importorskip("slycot")
+
+ISO_C = {"type": "iso8608", "road_class": "C", "speed": 20.0, "seed": 3}
+
+
+@pytest.mark.parametrize(
+    "sections, diverges",
+    [
+        ({"sim": {"duration": 1.0}}, False),
+        ({"sim": {"duration": 2.0}, "faults": [{"time": 1.0, "K_a_factor": 50.0, "K_t_factor": 50.0}]}, False),
+        ({"sim": {"duration": 0.5, "integrator": "Euler"}, "faults": [{"time": 0.1, "K_t_factor": 20000.0}]}, True),
+    ],
+    ids=["healthy", "x50-fault", "state-limit"],
+)
+def test_hinf_runs_the_compiled_loop_bit_for_bit_the_python_loop(monkeypatch, spy, sections, diverges):
+    """On ISO 8608 class C, healthy, with the paper's x50 fault, and diverging (the x20000 tire under Euler): every
+    row identical, the same divergence, and the same controller state afterwards."""
+    cfg = experiment_from_mapping({"controller": {"type": "hinf"}, "road": ISO_C, **sections})
+    (a, ca), (b, cb) = _both(cfg, monkeypatch)
+    assert len(spy) == 1, "hinf must take the compiled loop"
+    assert np.abs(a["u"][:200]).max() > 10.0  # the law acts
+    assert (a.divergence is not None) == diverges
+    _assert_identical(a, b)
+    assert ca.xk.tobytes() == cb.xk.tobytes() and np.abs(ca.xk).max() > 0.0
+
+
+def test_the_compiled_linear_step_is_the_numpy_law_to_rounding(monkeypatch):
+    """Step by step against HinfController.compute_numpy (the reference: numpy's BLAS product), then whole runs."""
+    plant = PlantConfig()
+    fast = hinf_mod.build(hinf_mod.Config(), plant, 0.001)
+    assert fast.backend == "numba" and isinstance(fast.compiled_kernel(), _numba.Linear)
+    monkeypatch.setattr(hinf_mod.NUMBA, "enabled", False)
+    ref = hinf_mod.build(hinf_mod.Config(), plant, 0.001)
+    assert ref.backend == "numpy" and ref.compiled_kernel() is None
+    rng = np.random.default_rng(7)
+    for k in range(200):
+        x = rng.normal(scale=0.01, size=4)
+        u_fast, u_ref = fast.compute(k * 0.001, x, 0.0), ref.compute(k * 0.001, x, 0.0)
+        assert u_fast == pytest.approx(u_ref, rel=1e-12, abs=1e-9)
+        assert fast.signals().tobytes() == ref.signals().tobytes()  # y is computed as the reference does
+        np.testing.assert_allclose(fast.xk, ref.xk, rtol=1e-12, atol=1e-15)
+    assert abs(u_ref) > 1.0
+    fast.reset()
+    ref.reset()
+    assert not fast.xk.any() and not fast.signals().any()
+    assert fast.compute(0.0, x, 0.0) == pytest.approx(ref.compute(0.0, x, 0.0), rel=1e-12)  # no x_prev after reset
+
+    cfg = experiment_from_mapping({"controller": {"type": "hinf"}, "road": ISO_C, "sim": {"duration": 2.0}})
+    a = sim_mod.simulate(cfg, controller=ref)
+    monkeypatch.setattr(hinf_mod.NUMBA, "enabled", True)
+    b = sim_mod.simulate(cfg)
+    for name in ("z_s", "dz_s", "z_u", "u", "ddz_s"):
+        np.testing.assert_allclose(b[name], a[name], rtol=1e-9, atol=1e-12 * np.abs(a[name]).max())
+    assert np.abs(a["u"]).max() > 100.0
+
+
+def test_a_fresh_process_loads_every_kind_of_the_loop_from_the_disk_cache():
+    """After this process has compiled the loop for the T-S FNN's and the linear kernel (and so written numba's disk
+    cache), a new process runs both without compiling anything: every call of the loop a cache hit."""
+    import subprocess
+    import sys
+
+    code = (
+        "from tsfnn.config import experiment_from_mapping; from tsfnn.sim import Simulation; from tsfnn import _numba\n"
+        "for t in ('tsfnn', 'hinf'):\n"
+        "    s = Simulation(experiment_from_mapping({'controller': {'type': t}, 'sim': {'duration': 0.01}}))\n"
+        "    assert s.compiled, t\n"
+        "st = _numba._closed_loop.stats\n"
+        "print(len(st.cache_hits), len(st.cache_misses), len(_numba.linear_step.stats.cache_misses))\n"
+    )
+    for t in ("tsfnn", "hinf"):  # compiled here first, if the cache was cold
+        assert sim_mod.Simulation(_cfg(controller={"type": t})).compiled
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["2", "0", "0"], out.stdout
+    assert "compiling" not in out.stderr

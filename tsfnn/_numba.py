@@ -1,9 +1,15 @@
-"""All numba code of tsfnn: the T-S FNN grid kernel and the ideal closed loop compiled around it.
+"""All numba code of tsfnn: the controllers' kernels and the ideal closed loop compiled around them.
 
-Private. Imported only when a T-S FNN grid controller is built with numba installed (``tsfnn.controllers.tsfnn``)
-and by the loop that runs it (``tsfnn.sim``); MuJoCo is not imported here at import time (the loop binds
-``mj_step`` on first use, :func:`closed_loop`). numba is optional (the ``speed`` extra); ``TSFNN_NUMBA=0`` turns
-it off (the numpy path runs; the tests compare the two).
+Private. Imported only when a controller with a kernel is built with numba installed (the T-S FNN grid, ``hinf``;
+``tsfnn._speed.NUMBA``) and by the loop that runs it (``tsfnn.sim``); MuJoCo is not imported here at import time
+(the loop binds ``mj_step`` on first use, :func:`closed_loop`). numba is optional (the ``speed`` extra);
+``TSFNN_NUMBA=0`` turns it off (the numpy paths run; the tests compare the two).
+
+Kernels, each a namedtuple of arrays that a controller binds to its ``compute`` and offers to the loop
+(``compiled_kernel()``): :class:`Kernel` (the T-S FNN grid, :func:`grid_step`), :class:`Linear` (a discrete linear
+state-space law on measurements of the state, :func:`linear_step`; ``hinf``). The loop has one body;
+:func:`control_step` is its one call of the controller, and numba picks the kind's step by the kernel's type, so
+the loop is compiled (and cached) once per kind.
 
 Everything is compiled on first use and cached on disk next to this file (numba's ``cache=True``; the cache is
 keyed on this file, so editing the law's module does not invalidate it). The first compile takes about 10 s:
@@ -30,7 +36,7 @@ D = W4T G80 (625 x 80), MT (20 x K), B (150 x K); last the per-step scratch (_N_
 (tests/test_speed_equivalence.py).
 
 The loop (:func:`closed_loop`): rows k0 .. k1 - 1 of ``tsfnn.sim``'s ideal loop (the steps of its docstring) with
-MuJoCo's ``mj_step`` called from the C library the bindings loaded, and the kernel called directly: the same
+MuJoCo's ``mj_step`` called from the C library the bindings loaded, and the kernel's step called directly: the same
 operations in the same order on the same memory (``data.qpos`` etc. are views of MuJoCo's arrays), so the trajectory
 is bit for bit the Python loop's (tests/test_fastloop.py). ``mj_step`` is called without the bindings' wrapper, so a
 MuJoCo *error* (not a warning; for this fixed-size model only an internal failure such as an exhausted arena) cannot
@@ -55,6 +61,7 @@ _IMPORT_T0 = time.perf_counter()
 
 import numba  # noqa: E402
 import numpy as np  # noqa: E402
+from numba.extending import overload  # noqa: E402
 
 # --------------------------------------------------------------------------------------------- the kernel
 
@@ -313,6 +320,98 @@ def grid_step(p, mu, Theta, Theta10, sig, pend, t, x, u_prev):
     return _epilogue(p, mu, hat, xi, e, ed, us, mx, sig)
 
 
+# --------------------------------------------------------------------------------------------- the linear law
+
+#: A discrete linear state-space law on measurements of the state (``hinf``), bound to ``compute`` and passed to the
+#: compiled loop: A (n, n), B (n, m), C (n,), D (m,) the law; My (m, 4), Md (m, 4) the measurement; xc (n,) the
+#: controller state, xn (n,) scratch; xp (4,) the state at the last call; st = [T (s), 1 after the first call];
+#: sig (m,) the signals, the y of the last call.
+Linear = namedtuple("Linear", "A B C D My Md xc xn xp st sig")
+
+
+def linear_kernel(A, B, C, D, My, Md, period) -> Linear:
+    """The :class:`Linear` kernel of the law x_c+ = A x_c + B y, u = C x_c + D y with y = My x + Md (x - x_prev) / T
+    (T = ``period``, s), x_c = 0 and no x_prev yet."""
+    f = [np.ascontiguousarray(a, dtype=np.float64) for a in (A, B, np.reshape(C, -1), np.reshape(D, -1), My, Md)]
+    n, m = f[0].shape[0], f[3].size
+    assert f[1].shape == (n, m) and f[2].shape == (n,) and f[4].shape == f[5].shape == (m, 4)
+    return Linear(*f, np.zeros(n), np.zeros(n), np.zeros(4), np.array([float(period), 0.0]), np.zeros(m))
+
+
+def reset_linear(kern: Linear) -> None:
+    """x_c = 0, no x_prev, the signals 0."""
+    kern.xc[:] = 0.0
+    kern.xp[:] = 0.0
+    kern.st[1] = 0.0
+    kern.sig[:] = 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def linear_step(A, B, C, D, My, Md, xc, xn, xp, st, sig, t, x, u_prev):
+    """One control period of the :class:`Linear` law at x: y = My x + Md (x - x_prev) / T (the difference term 0 at
+    the first call), u = C x_c + D y, then x_c <- A x_c + B y; writes y into sig; returns u. ``compute(t, x, u_prev)``
+    with the kernel's arrays bound; t and u_prev are not used."""
+    n, m, nx = xc.size, sig.size, x.size
+    started = st[1] != 0.0
+    for i in range(m):
+        a = 0.0
+        for j in range(nx):
+            a += My[i, j] * x[j]
+        d = 0.0
+        if started:
+            for j in range(nx):
+                d += Md[i, j] * (x[j] - xp[j])
+        sig[i] = a + d / st[0]
+    for j in range(nx):
+        xp[j] = x[j]
+    st[1] = 1.0
+    u = 0.0
+    for j in range(n):
+        u += C[j] * xc[j]
+    for i in range(m):
+        u += D[i] * sig[i]
+    for r in range(n):
+        a = 0.0
+        for j in range(n):
+            a += A[r, j] * xc[j]
+        for i in range(m):
+            a += B[r, i] * sig[i]
+        xn[r] = a
+    for r in range(n):
+        xc[r] = xn[r]
+    return u
+
+
+# --------------------------------------------------------------------------------------------- one step, any kind
+
+
+def control_step(kern, t, x, u_prev):
+    """The command (N, before saturation) of one control period of ``kern``, any kind: :class:`Kernel` (the T-S
+    FNN's :func:`grid_step`), :class:`Linear` (:func:`linear_step`). Compiled code only:
+    the loop's one body calls it, and numba picks the kind's step by the kernel's type (the loop is compiled, and
+    cached, once per kind)."""
+    raise TypeError("control_step is called from compiled code only")
+
+
+@overload(control_step, jit_options={"nogil": True})
+def _control_step(kern, t, x, u_prev):
+    kind = getattr(kern, "instance_class", None)
+    if kind is Kernel:
+
+        def grid(kern, t, x, u_prev):
+            return grid_step(kern.p, kern.mu, kern.Theta, kern.Theta10, kern.sig, kern.pend, t, x, u_prev)
+
+        return grid
+    if kind is Linear:
+
+        def linear(kern, t, x, u_prev):
+            k = kern
+            return linear_step(k.A, k.B, k.C, k.D, k.My, k.Md, k.xc, k.xn, k.xp, k.st, k.sig, t, x, u_prev)
+
+        return linear
+    return None
+
+
 # --------------------------------------------------------------------------------------------- the loop
 
 #: Return codes of :func:`closed_loop` (why it stopped before k1).
@@ -359,7 +458,7 @@ def _closed_loop(mj, kern, logs, k0, k1, x, state):
             x[1] = x1
             x[2] = x2
             x[3] = x3
-            u_cmd = grid_step(kern.p, kern.mu, kern.Theta, kern.Theta10, sig, kern.pend, t[k], x, u_prev)
+            u_cmd = control_step(kern, t[k], x, u_prev)
             u = u_max if u_cmd > u_max else (-u_max if u_cmd < -u_max else u_cmd)
             if u != u:
                 code = NAN_COMMAND
@@ -469,11 +568,12 @@ def mj_view(model, data, ia, iav, iu, iuv, ir, irv, acc_z) -> MjView:
 COMPILE_TIME = [0.0]
 
 
-def _cached(dispatcher) -> bool:
-    """True when the dispatcher's disk cache holds a current entry (the index for this source; a fresh install or
-    an edited file has none): the first call then loads in well under a second instead of compiling."""
-    try:
-        return bool(dispatcher._cache._cache_file._load_index())  # numba internals: when unsure, say nothing
+def _cached(dispatcher, sig) -> bool:
+    """True when the dispatcher's disk cache holds a current entry for these argument types (the index for this
+    source; a fresh install or an edited file has none): the first call then loads in well under a second instead of
+    compiling."""
+    try:  # numba internals: when unsure, say nothing
+        return any(tuple(key[0]) == sig for key in dispatcher._cache._cache_file._load_index())
     except Exception:  # noqa: BLE001
         return True
 
@@ -481,32 +581,45 @@ def _cached(dispatcher) -> bool:
 _ANNOUNCED = [False]
 
 
+def _compiled_for(dispatcher, args) -> bool:
+    """Whether the dispatcher holds code for the types of ``args`` in this process."""
+    sig = tuple(numba.typeof(a) for a in args)
+    return any(tuple(s) == sig for s in dispatcher.signatures)
+
+
 @contextmanager
-def compiling(dispatcher):
-    """Around the first call of a compiled function in this process: one line on stderr when its disk cache is
-    empty (the compile then takes seconds, once per install), and the time added to :data:`COMPILE_TIME`."""
-    if dispatcher.signatures:
+def compiling(dispatcher, *args):
+    """Around the first call of a compiled function with arguments of these types in this process: one line on
+    stderr when its disk cache has none (the compile then takes seconds, once per install), and the time added to
+    :data:`COMPILE_TIME`."""
+    if _compiled_for(dispatcher, args):
         yield
         return
     t0 = time.perf_counter()
-    if not _ANNOUNCED[0] and not _cached(dispatcher):
+    if not _ANNOUNCED[0] and not _cached(dispatcher, tuple(numba.typeof(a) for a in args)):
         _ANNOUNCED[0] = True
-        print("tsfnn: compiling the T-S FNN kernels once, about 10 s (cached afterwards)", file=sys.stderr, flush=True)
+        print(
+            "tsfnn: compiling the controller kernels once, about 10 s (cached afterwards)", file=sys.stderr, flush=True
+        )
     try:
         yield
     finally:
         COMPILE_TIME[0] += time.perf_counter() - t0
 
 
-def warm_kernel(kern: Kernel) -> None:
-    """Compile (or load) :func:`grid_step` and :func:`grid_flush` for these arrays' types, on copies (the state of
-    ``kern`` is not touched), so that no control step pays for it."""
-    if grid_step.signatures and grid_flush.signatures:
+def warm_kernel(kern) -> None:
+    """Compile (or load) the step of this kernel's kind for these arrays' types (:func:`grid_step` and
+    :func:`grid_flush`, or :func:`linear_step`), on copies (the state of ``kern`` is not touched), so that no control
+    step pays for it."""
+    step = grid_step if isinstance(kern, Kernel) else linear_step
+    args = (0.0, np.zeros(4), 0.0)
+    if _compiled_for(step, (*kern, *args)):
         return
-    with compiling(grid_step):
-        k = Kernel(*(np.copy(a) for a in kern))
-        grid_step(*k, 0.0, np.zeros(4), 0.0)
-        grid_flush(k.pend, k.Theta10)
+    with compiling(step, *kern, *args):
+        k = type(kern)(*(np.copy(a) for a in kern))
+        step(*k, *args)
+        if step is grid_step:
+            grid_flush(k.pend, k.Theta10)
 
 
 COMPILE_TIME[0] += time.perf_counter() - _IMPORT_T0  # the import of numba and the decorations above

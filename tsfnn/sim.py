@@ -22,10 +22,12 @@ the quarter car's only.
 
 Events are handled outside the step loop: faults in ``run_chunk`` between inner chunks (a chunk ends at each fault
 row), progress between the chunks of ``run``. The inner loop (steps 2-4) has two implementations, chosen once per
-run: Python (:class:`_PythonChunks`), and, when the controller's ``compute`` is the T-S FNN's compiled kernel and the
-plant is ideal, the same loop compiled whole with MuJoCo's ``mj_step`` (:func:`tsfnn._numba.closed_loop`): the
-same steps in the same order on the same memory, bit for bit the Python rows (tests/test_fastloop.py), about 1.5x
-the bare physics loop instead of 1.9x (benchmarks/closed_loop.py). ``TSFNN_NUMBA=0`` turns numba off.
+run: Python (:class:`_PythonChunks`), and, when the controller's ``compute`` is a compiled kernel (the T-S FNN's
+grid, ``hinf``'s linear law: ``compiled_kernel()``) and the plant is ideal,
+the same loop compiled whole with MuJoCo's ``mj_step`` (:func:`tsfnn._numba.closed_loop`): the same steps in the same
+order on the same memory, bit for bit the Python rows (tests/test_fastloop.py); the T-S FNN's paper run about 1.5x
+the bare physics loop instead of 1.9x (benchmarks/closed_loop.py), hinf's about 1.0x instead of 1.85x.
+``TSFNN_NUMBA=0`` turns numba off.
 
 The non-ideal plant (``[actuator]``, ``[sensors]``, ``[tire]``, ``[suspension]``; ``docs/fidelity.md``) adds to the
 Python loop:
@@ -672,7 +674,8 @@ class _PythonChunks:
 
 class _CompiledChunks:
     """Rows of the ideal loop in tsfnn._numba's compiled loop (the same steps on the same memory, bit for bit the
-    Python rows), offered when the controller's ``compute`` is the T-S FNN's compiled kernel itself."""
+    Python rows), offered when the controller's ``compute`` is a compiled kernel itself (its ``compiled_kernel()``
+    returns the kernel's arrays, of any kind that :func:`tsfnn._numba.control_step` knows)."""
 
     @classmethod
     def offer(cls, sim: Simulation):
@@ -714,7 +717,8 @@ class _CompiledChunks:
         )
         self.x = np.empty(4)
         self.state = np.zeros(3)  # u_prev, u, u_cmd, carried between chunks
-        with _numba.compiling(run):  # compile (or load) now, with an empty chunk: not counted as simulation time
+        # compile (or load) the loop for this kernel's kind now, with an empty chunk: not counted as simulation time
+        with _numba.compiling(run, self.mj, kern, self.logs, 0, 0, self.x, self.state):
             run(self.mj, kern, self.logs, 0, 0, self.x, self.state)
 
     def observation(self, k: int) -> np.ndarray:

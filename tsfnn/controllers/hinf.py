@@ -82,6 +82,7 @@ from typing import TYPE_CHECKING, ClassVar, NamedTuple
 
 import numpy as np
 
+from .._speed import NUMBA
 from ..configtools import ConfigError, require
 from ..reference import plant_matrices
 from . import Controller
@@ -109,6 +110,10 @@ EXTRA = "robust"
 
 #: Force unit of the design (the example's fs is in kN), N.
 FORCE_UNIT_N = 1000.0
+
+#: The law's measurements of x = [z_s, dz_s, z_u, dz_u] for the compiled kernel, y = My x + Md (x - x_prev) / T:
+#: sd = z_s - z_u (m), ab = (dz_s - dz_s,prev) / T (m/s^2; 0 at the first call).
+MEASURE = (((1.0, 0.0, -1.0, 0.0), (0.0, 0.0, 0.0, 0.0)), ((0.0, 0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0)))
 
 
 def _control(key: str = "controller.type"):
@@ -359,11 +364,16 @@ class HinfController(Controller):
 
     (sd in m, ab in m/s^2, u in N; Dd = 0 here, since ActNom makes the law strictly proper).
 
-    Without allocation: two buffers of n + 2 entries, [xk, sd, ab]; the period's y is written into the current one,
-    and ``numpy.dot(M, current, out=...)`` writes [xk(k+1), u(k)] into the first n + 1 entries of the other, which
-    becomes the current one (its last two entries are the next period's y). Measured inside the 20 s paper run
-    (``compute`` timed per call, load average 6 on 2 cores): 15 us per call with ``M @ z`` and a slice copy of the
-    state, 8.4 us with this.
+    With numba (``tsfnn._speed.NUMBA``), ``compute`` is the compiled :func:`tsfnn._numba.linear_step` with this
+    law's arrays bound (y = My x + Md (x - x_prev) / T with My, Md the rows of :data:`MEASURE`), and the ideal loop
+    runs compiled whole around the same step (:meth:`compiled_kernel`): bit for bit the Python loop's rows. The
+    20 s paper run then costs 1.00x the bare ``mj_step`` loop (``benchmarks/controllers.py hinf``, load 5.7; the
+    Python loop with the numpy law 2.15x at that load, 1.85x quiet; docs/speed.md): the time is the physics, the
+    law's some 120 multiply-adds a period cost about 0.1 us. Without numba, ``compute`` is :meth:`compute_numpy`,
+    the reference the kernel is tested equal to (within rounding: BLAS sums in another order): two buffers of n + 2
+    entries, [xk, sd, ab]; the period's y is written into the current one, and ``numpy.dot(M, current, out=...)``
+    writes [xk(k+1), u(k)] into the first n + 1 entries of the other, which becomes the current one (its last two
+    entries are the next period's y).
     """
 
     signal_names = ("sd_m", "ab_mps2")
@@ -378,21 +388,44 @@ class HinfController(Controller):
         self._M = np.block([[self.Ad, self.Bd], [self.Cd, self.Dd]])  # (n + 1, n + 2)
         self._bufs = (np.zeros(n + 2), np.zeros(n + 2))  # [xk (n), sd, ab] each
         self._outs = tuple(b[: n + 1] for b in self._bufs)  # where the product [xk(k+1), u(k)] is written
+        self._kernel = None
+        self.backend = "numpy"
+        if NUMBA.enabled:
+            from .. import _numba  # only here: numba is imported when a controller with a kernel is built
+
+            My, Md = MEASURE
+            self._kernel = _numba.linear_kernel(self.Ad, self.Bd, self.Cd[0], self.Dd[0], My, Md, self.period)
+            _numba.warm_kernel(self._kernel)
+            self.compute = self._bound = functools.partial(_numba.linear_step, *self._kernel)
+            self.backend = "numba"
         self.reset()
+
+    def compiled_kernel(self):
+        """The law's arrays (a :class:`tsfnn._numba.Linear`) when ``compute`` is the compiled step itself, else None:
+        ``tsfnn.sim`` then may run its ideal loop compiled whole around it; ``signals()`` and ``xk`` read the same
+        arrays after it."""
+        return self._kernel if self._kernel is not None and self.compute is self._bound else None
 
     @property
     def xk(self) -> np.ndarray:
         """The controller state for the next period, (n,) (a copy)."""
+        if self._kernel is not None:
+            return self._kernel.xc.copy()
         return self._bufs[self._cur][: self._n].copy()
 
     def reset(self) -> None:
+        if self._kernel is not None:
+            from .. import _numba
+
+            _numba.reset_linear(self._kernel)
         for b in self._bufs:
             b[:] = 0.0
         self._cur = 0
         self._v_prev = None
         self._sd = self._ab = 0.0
 
-    def compute(self, t: float, x: np.ndarray, u_prev: float) -> float:
+    def compute_numpy(self, t: float, x: np.ndarray, u_prev: float) -> float:
+        """``compute`` without numba: the law in numpy (the class docstring)."""
         n, cur = self._n, self._cur
         z = self._bufs[cur]
         z_s, v, z_u, _ = x.tolist()
@@ -405,7 +438,11 @@ class HinfController(Controller):
         self._sd, self._ab = sd, ab
         return float(self._bufs[nxt][n])
 
+    compute = compute_numpy
+
     def signals(self) -> np.ndarray:
+        if self._kernel is not None:
+            return self._kernel.sig.copy()
         return np.array((self._sd, self._ab))
 
 

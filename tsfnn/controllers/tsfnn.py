@@ -70,13 +70,12 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import importlib.util
 import math
-import os
 from typing import Any, ClassVar, Literal
 
 import numpy as np
 
+from .. import _speed
 from ..configtools import ConfigError, require
 from ..fuzzy import DEFAULT_RANGE, N_INPUTS, N_TERMS, Partition, RuleBase
 from ..identification import WindowLeastSquares, one_period_regression
@@ -307,17 +306,7 @@ def _step2(e_delta_j: float, k_j: float, gamma_j: float) -> float:
 # --------------------------------------------------------------------------------------------- numba
 
 
-class _Flag:
-    """``available``: numba is installed; ``enabled``: the grid uses its compiled kernel (``TSFNN_NUMBA=0`` turns it
-    off, for the tests that compare it with the numpy path). Looked up without importing numba: that happens when a
-    grid controller is built (tsfnn._numba)."""
-
-    def __init__(self) -> None:
-        self.available = importlib.util.find_spec("numba") is not None
-        self.enabled = self.available and os.environ.get("TSFNN_NUMBA", "1") != "0"
-
-
-NUMBA = _Flag()
+NUMBA = _speed.NUMBA  # the one switch (tsfnn._speed); the grid uses its compiled kernel when enabled
 
 
 # --------------------------------------------------------------------------------------------- controller
