@@ -209,11 +209,6 @@ def test_the_environment_switch_turns_numba_off():
     assert out.strip() == "True False numpy None False"
 
 
-def test_unset_switch_runs_numba_only_for_runs_long_enough(tmp_path):
-    """TSFNN_NUMBA unset: a run shorter than NUMBA_MIN_PERIODS control periods never imports numba (its start-up would
-    dominate it) and is the numpy path's run bit for bit; a longer one runs compiled; a controller built outside a
-    run uses numba. Fresh processes: the choice must not depend on what a process loaded before."""
-    import os
 # --------------------------------------------------------------------------------------------- the linear law (hinf)
 
 hinf_mod = pytest.importorskip("tsfnn.controllers.hinf")
@@ -280,6 +275,30 @@ def test_a_fresh_process_loads_every_kind_of_the_loop_from_the_disk_cache():
     import sys
 
     code = (
+        "from tsfnn.config import experiment_from_mapping; from tsfnn.sim import Simulation; from tsfnn import _numba\n"
+        "for t in ('tsfnn', 'hinf'):\n"
+        "    s = Simulation(experiment_from_mapping({'controller': {'type': t}, 'sim': {'duration': 0.01}}))\n"
+        "    assert s.compiled, t\n"
+        "st = _numba._closed_loop.stats\n"
+        "print(len(st.cache_hits), len(st.cache_misses), len(_numba.linear_step.stats.cache_misses))\n"
+    )
+    for t in ("tsfnn", "hinf"):  # compiled here first, if the cache was cold
+        assert sim_mod.Simulation(_cfg(controller={"type": t})).compiled
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["2", "0", "0"], out.stdout
+    assert "compiling" not in out.stderr
+
+
+def test_unset_switch_runs_numba_only_for_runs_long_enough(tmp_path):
+    """TSFNN_NUMBA unset: a run shorter than NUMBA_MIN_PERIODS control periods never imports numba (its start-up would
+    dominate it) and is the numpy path's run bit for bit; a longer one runs compiled; a controller built outside a
+    run uses numba. Fresh processes: the choice must not depend on what a process loaded before."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
         "import sys, numpy as np; from tsfnn.config import load_experiment; from tsfnn.sim import Simulation; "
         "from tsfnn.controllers import tsfnn as m; from tsfnn._speed import NUMBA_MIN_PERIODS as n; "
         f" short = load_experiment({str(PAPER)!r}, overrides=['sim.duration=0.2']); "
@@ -305,16 +324,3 @@ def test_a_fresh_process_loads_every_kind_of_the_loop_from_the_disk_cache():
         cwd=root,
     )
     assert np.array_equal(np.load(auto), np.load(forced))
-        "from tsfnn.config import experiment_from_mapping; from tsfnn.sim import Simulation; from tsfnn import _numba\n"
-        "for t in ('tsfnn', 'hinf'):\n"
-        "    s = Simulation(experiment_from_mapping({'controller': {'type': t}, 'sim': {'duration': 0.01}}))\n"
-        "    assert s.compiled, t\n"
-        "st = _numba._closed_loop.stats\n"
-        "print(len(st.cache_hits), len(st.cache_misses), len(_numba.linear_step.stats.cache_misses))\n"
-    )
-    for t in ("tsfnn", "hinf"):  # compiled here first, if the cache was cold
-        assert sim_mod.Simulation(_cfg(controller={"type": t})).compiled
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["2", "0", "0"], out.stdout
-    assert "compiling" not in out.stderr
