@@ -409,3 +409,21 @@ def test_module_root_is_the_folder_the_type_imports_from():
     assert module_root("gh:Groundhook", "/a/b/gh.py") == Path("/a/b")
     assert module_root("pkg.laws:Skyhook", "/a/b/pkg/laws.py") == Path("/a/b")
     assert module_root("pkg:Skyhook", "/a/b/pkg/__init__.py") == Path("/a/b")
+
+
+def test_a_re_run_says_when_the_controller_module_changed_since(tmp_path):
+    """config.resolved.toml records the module's sha256; re-running it after the module was edited warns (naming the
+    type and the file) and runs the code as it is now; an unchanged module re-runs silently."""
+    path = _experiment(tmp_path / "exp", 'type = "skyedit:Skyhook"\nc_sky = 8000.0', 0.05, SKYHOOK_COPY, "skyedit")
+    r = tsfnn("run", path, "--out", tmp_path / "first", "--no-record", "--no-figures", "--quiet")
+    assert r.returncode == 0, r.stderr
+    resolved = tmp_path / "first" / "config.resolved.toml"
+    r = tsfnn("run", resolved, "--out", tmp_path / "same", "--no-record", "--no-figures", "--quiet")
+    assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
+    module = tmp_path / "exp" / "skyedit.py"
+    module.write_text(module.read_text() + "\n# edited\n")
+    r = tsfnn("run", resolved, "--out", tmp_path / "edited", "--no-record", "--no-figures", "--quiet")
+    assert r.returncode == 0, r.stderr
+    line = r.stderr.strip()
+    assert line.startswith("tsfnn: warning: controller.type = skyedit:Skyhook: ") and str(module) in line, line
+    assert "\n" not in line

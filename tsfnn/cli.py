@@ -156,7 +156,7 @@ def _check_out_dir(path: str) -> Path:
 
 
 def _cmd_run(args) -> int:
-    from .config import cut_off, load_experiment
+    from .config import changed_controller_source, cut_off, load_experiment
     from .runfolder import check_run_folder
 
     config = load_experiment(args.experiment, args.overrides)
@@ -167,6 +167,9 @@ def _cmd_run(args) -> int:
             f"tsfnn: warning: sim.duration = {config.sim.duration:g} s ends before {', '.join(missed)}: not simulated",
             file=sys.stderr,
         )
+    changed = changed_controller_source(args.experiment, config)
+    if changed:
+        print(f"tsfnn: warning: controller.type = {config.controller.TYPE}: {changed}", file=sys.stderr)
     from .progress import Progress
     from .runfolder import write_run
     from .sim import simulate

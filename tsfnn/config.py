@@ -510,6 +510,24 @@ class ExperimentConfig:
 PROVENANCE = "provenance"
 
 
+def changed_controller_source(path: str | Path, config: ExperimentConfig) -> str | None:
+    """Why the import-path controller that ``config`` (read from ``path``) will run is not the code its file's
+    ``[provenance]`` recorded (``controller_sha256``: a run folder's config.resolved.toml), else None: the re-run
+    then uses the module as it is now, and says so (a warning, not an error: editing one's controller and
+    re-running is the normal way of working)."""
+    from .controllers import controller_source
+
+    prov = read_toml(Path(path)).get(PROVENANCE)
+    recorded = prov.get("controller_sha256") if isinstance(prov, dict) else None
+    now = controller_source(config.controller) if isinstance(recorded, str) else None
+    if now is None or now["controller_sha256"] == recorded:
+        return None
+    return (
+        f"{now['controller_module']} is not the source this config was run with (sha256 {recorded[:12]}... "
+        f"recorded, {now['controller_sha256'][:12]}... now): the run uses it as it is now"
+    )
+
+
 def experiment_from_mapping(data: dict[str, Any], *, base_dirs: tuple[Path, ...] = ()) -> ExperimentConfig:
     """Build and validate a whole experiment from a parsed TOML mapping.
 
