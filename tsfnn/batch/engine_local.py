@@ -90,12 +90,15 @@ def _run_local(todo, workers: int, start_method: str, keep_of, timeout_s, sink) 
 
 def _kill_pool(pool) -> None:
     """Cancel what is queued and stop the running cases now (a running case cannot be cancelled otherwise)."""
-    pool.shutdown(wait=False, cancel_futures=True)
     terminate = getattr(pool, "terminate_workers", None)  # Python >= 3.14
     if terminate is not None:
+        pool.shutdown(wait=False, cancel_futures=True)
         terminate()
         return
-    processes = dict(getattr(pool, "_processes", None) or {})  # Python < 3.14: the pool's private worker table
+    # Python < 3.14: the pool's private worker table, read before shutdown() empties it (else the workers run on
+    # through their queued cases, and the interpreter's exit waits for them)
+    processes = dict(getattr(pool, "_processes", None) or {})
+    pool.shutdown(wait=False, cancel_futures=True)
     for p in processes.values():
         if p.is_alive():
             p.terminate()
