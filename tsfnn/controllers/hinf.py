@@ -72,13 +72,54 @@ fault stable: the nominal H-infinity design is not robust to it, which is what t
 **Order**: ``order = 0`` keeps the full order (the generalized plant's, 8 with the example's weights); a positive
 ``order`` reduces K by balanced truncation (``control.balred``, slycot ab09ad/ab09md) before ActNom is appended;
 the reduced controller is checked to stabilise the design plant and its closed-loop norm is reported.
+
+**The whole vehicle** (``design = "vehicle"`` on a half or full car; :func:`design_vehicle`, :func:`build_vehicle`;
+the default ``design = "corner"`` runs the quarter-car design above on each corner's quarter car through
+tsfnn.controllers.base.PerCorner). The same interconnection on the vehicle's whole linear model
+(tsfnn.vehicles.vehicle_matrices: x = [q, dq], q = [z, theta(, phi), z_u_c...]), one synthesis and one gamma for
+the whole car: the quarter car's blocks repeated at every corner c, nothing else added,
+
+    inputs   d1_c (the road under wheel c, r_c = Wroad d1_c), d2_c, d3_c (corner c's sensor noises), u_c (kN)
+    plant    the vehicle, fs_c = ActNom u_c on actuator c
+    outputs  e1_c = Wact u_c,  e2_c = Wab ab_c,  e3_c = Wsd sd_c,  y1_c = sd_c + Wd2 d2_c,  y2_c = ab_c + Wd3 d3_c
+
+grouped (every corner's d1, then d2, d3, u; every corner's e1, e2, e3, y1, y2). The choices the issue leaves open:
+
+- *Comfort outputs*: ab_c, the vertical acceleration of the chassis point above corner c, J_s,c ddq (J_s: the
+  small-angle lever arms, z - x_c theta + y_c phi), not heave, pitch and roll. It is the quarter car's ab at each
+  corner, so the example's weights (per m/s^2) apply unchanged; it is what an accelerometer above each wheel reads;
+  and it makes a car whose corners decouple (half car with I_yy = m a b) exactly its quarter cars side by side, so
+  that the whole-vehicle gamma is the worse of the two quarter-car gammas (tests/test_hinf_vehicle.py). Heave, pitch
+  and roll outputs would need weights in rad/s^2 that the example does not have, and would couple the corners'
+  outputs even where the dynamics do not. The four points of the full car's three-degree-of-freedom chassis are
+  linearly dependent (ab_fl - ab_fr and ab_rl - ab_rr are both the roll acceleration times a track); as outputs that
+  is harmless, and as measurements each has its own noise d3_c, so D21 keeps full row rank.
+- *Measurements*: per corner the travel sd_c = z_s_c - z_u_c (J_a,c q) and ab_c, 2 n_corners in all: y =
+  [sd_c..., ab_c...]. The controller reads no angle, no z and no road; ab_c is measured in the loop as the quarter
+  car's is, (dz_s_c(t_k) - dz_s_c(t_k - T)) / T from the chassis point's velocity.
+- *Weights per corner*: the example's, the same at every corner (they are per physical unit: m of road, m of
+  travel, m/s^2, kN), with one beta for the car; not scaled by a corner's load.
+- *Roads*: one independent input per wheel. The design does not know that the rear wheels see the front wheels'
+  road (a + b) / speed later, nor the left / right coherence: its worst case is over every road under every wheel,
+  which is more than the road can do (conservative; a delay is not a finite-order model anyway).
+- With C_t the same change of coordinates as the quarter car's, xi = x - E_1 z_r with E_1 the dz_r_c columns of E:
+  E_1 acts on the wheels' velocity rows only, so the travel has no road term and ab_c only (J_s A E_1)_c z_r.
+
+Order: the generalized plant's, 2 n + 4 n_corners (half car 16, full car 30) for K, and n_corners ActNom states
+more in the law. Measured on the default vehicle (beta 0.01): half car gamma_min 0.567, closed-loop norm 0.572;
+full car gamma_min 0.646, norm 0.653; against the per-corner designs' 0.290 (front corner's quarter car) and 0.541
+(rear), which are norms of a different problem (each corner's quarter car, not the car). A full-car synthesis takes
+about 3 s (some 12 sb10ad calls on 30 states, each verified by linfnorm on the 60-state closed loop). In the loop the
+law is ``c2d(..., "zoh")`` at the control period as above and returns one force per actuator
+(:class:`HinfVehicleController`); signals ``sd_m_c``, ``ab_mps2_c`` per corner, as PerCorner names them.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar, NamedTuple
+from typing import TYPE_CHECKING, ClassVar, Literal, NamedTuple
 
 import numpy as np
 
@@ -94,11 +135,16 @@ __all__ = [
     "ExamplePlant",
     "HinfController",
     "HinfDesign",
+    "HinfVehicleController",
+    "VehicleModel",
     "Synthesis",
     "build",
+    "build_vehicle",
     "law_step",
     "design",
+    "design_vehicle",
     "generalized_plant",
+    "generalized_vehicle_plant",
     "matlab_example_plant",
     "synthesize",
     "EXTRA",
@@ -144,6 +190,7 @@ class Config:
     order: int = 0  # controller order before ActNom; 0: full (the generalized plant's); else balanced truncation
     gamma_margin: float = 0.01  # 1, the controller is designed at (1 + gamma_margin) gamma_min
     gamma_rtol: float = 1e-3  # 1, relative width of the bisection's final gamma bracket
+    design: Literal["corner", "vehicle"] = "corner"  # a half or full car: each corner apart, or the whole vehicle
 
     def validate(self) -> None:
         _control("type")  # the extra, before anything else
@@ -170,6 +217,11 @@ class Config:
         require(self.order >= 0, "order", f"must be >= 0 (0: full order), got {self.order!r}")
         require(self.gamma_rtol < 0.1, "gamma_rtol", f"must be < 0.1, got {self.gamma_rtol!r}")
 
+    def resolved_keys(self) -> tuple[str, ...]:
+        """Every key; ``design`` only when it is "vehicle" (a per-corner or quarter-car design reads as before)."""
+        keys = tuple(f.name for f in dataclasses.fields(self) if f.name != "design")
+        return keys + (("design",) if self.design != "corner" else ())
+
 
 class ExamplePlant(NamedTuple):
     """The quarter-car parameters a design reads (a PlantConfig has the same names), SI units."""
@@ -192,6 +244,32 @@ def _lead(control, gain: float, zero: float, pole: float):
     return control.tf([gain / zero, gain], [1.0 / pole, 1.0])
 
 
+def _corner_blocks(control, config: Config, s: str = "") -> list:
+    """The example's actuator, weights and sensors at one corner, every signal and block name suffixed ``s``:
+    u -> ActNom -> fs, d1 -> Wroad -> r, u -> Wact -> e1, sd -> Wsd -> e3, ab -> Wab -> e2, d2 -> Wd2 -> n2,
+    d3 -> Wd3 -> n3, y1 = sd + n2, y2 = ab + n3."""
+    ct = control
+    act = ct.tf2ss(
+        ct.tf([1.0], [1.0 / config.actuator_bandwidth, 1.0]), inputs="u" + s, outputs="fs" + s, name="act" + s
+    )
+    wroad = ct.ss([], [], [], [[config.road_weight]], inputs="d1" + s, outputs="r" + s, name="Wroad" + s)
+    wact = ct.tf2ss(
+        ct.tf([config.act_weight_gain, config.act_weight_gain * config.act_weight_zero], [1.0, config.act_weight_pole]),
+        inputs="u" + s,
+        outputs="e1" + s,
+        name="Wact" + s,
+    )
+    handling = _lead(ct, config.handling_gain, config.handling_zero, config.handling_pole)
+    comfort = _lead(ct, config.comfort_gain, config.comfort_zero, config.comfort_pole)
+    wsd = ct.tf2ss(config.beta / handling, inputs="sd" + s, outputs="e3" + s, name="Wsd" + s)
+    wab = ct.tf2ss((1.0 - config.beta) / comfort, inputs="ab" + s, outputs="e2" + s, name="Wab" + s)
+    wd2 = ct.ss([], [], [], [[config.sd_noise]], inputs="d2" + s, outputs="n2" + s, name="Wd2" + s)
+    wd3 = ct.ss([], [], [], [[config.ab_noise]], inputs="d3" + s, outputs="n3" + s, name="Wd3" + s)
+    sdmeas = ct.summing_junction(["sd" + s, "n2" + s], "y1" + s, name="sdmeas" + s)
+    abmeas = ct.summing_junction(["ab" + s, "n3" + s], "y2" + s, name="abmeas" + s)
+    return [act, wroad, wact, wsd, wab, wd2, wd3, sdmeas, abmeas]
+
+
 def generalized_plant(config: Config, plant: "PlantConfig | ExamplePlant"):
     """The example's interconnection ``qcaric`` for ``plant``: inputs d1 d2 d3 u, outputs e1 e2 e3 y1 y2.
 
@@ -205,29 +283,74 @@ def generalized_plant(config: Config, plant: "PlantConfig | ExamplePlant"):
     C = np.vstack([[1.0, 0.0, -1.0, 0.0], A[1, :]])  # (2, 4): sd, ab
     D = np.vstack([[0.0, 0.0], [(A @ E1)[1, 0], b[1] * FORCE_UNIT_N]])  # (2, 2)
     qcar = ct.ss(A, B, C, D, inputs=["r", "fs"], outputs=["sd", "ab"], name="qcar")
-    act = ct.tf2ss(ct.tf([1.0], [1.0 / config.actuator_bandwidth, 1.0]), inputs="u", outputs="fs", name="act")
-    wroad = ct.ss([], [], [], [[config.road_weight]], inputs="d1", outputs="r", name="Wroad")
-    wact = ct.tf2ss(
-        ct.tf([config.act_weight_gain, config.act_weight_gain * config.act_weight_zero], [1.0, config.act_weight_pole]),
-        inputs="u",
-        outputs="e1",
-        name="Wact",
-    )
-    handling = _lead(ct, config.handling_gain, config.handling_zero, config.handling_pole)
-    comfort = _lead(ct, config.comfort_gain, config.comfort_zero, config.comfort_pole)
-    wsd = ct.tf2ss(config.beta / handling, inputs="sd", outputs="e3", name="Wsd")
-    wab = ct.tf2ss((1.0 - config.beta) / comfort, inputs="ab", outputs="e2", name="Wab")
-    wd2 = ct.ss([], [], [], [[config.sd_noise]], inputs="d2", outputs="n2", name="Wd2")
-    wd3 = ct.ss([], [], [], [[config.ab_noise]], inputs="d3", outputs="n3", name="Wd3")
-    sdmeas = ct.summing_junction(["sd", "n2"], "y1", name="sdmeas")
-    abmeas = ct.summing_junction(["ab", "n3"], "y2", name="abmeas")
     P = ct.interconnect(
-        [qcar, act, wroad, wact, wsd, wab, wd2, wd3, sdmeas, abmeas],
+        [qcar, *_corner_blocks(ct, config)],
         inplist=["d1", "d2", "d3", "u"],
         outlist=["e1", "e2", "e3", "y1", "y2"],
         name="qcaric",
     )
     return ct.ss(P.A, P.B, P.C, P.D, inputs=P.input_labels, outputs=P.output_labels, name="qcaric")
+
+
+@dataclass(frozen=True)
+class VehicleModel:
+    """What a whole-vehicle design reads of a half or full car (hashable, so that a design is cached by it): the
+    nominal linear model dx/dt = A x + B u + E w of ``tsfnn.vehicles`` (x = [q, dq], u one force per corner in N,
+    w = [z_r_c, dz_r_c per corner]) and the corner maps over q: ``J_a`` (the suspension travel z_s_c - z_u_c) and
+    ``J_s`` (the chassis point above corner c). Nested tuples of floats; :meth:`arrays` gives them as arrays."""
+
+    corners: tuple[str, ...]
+    A: tuple
+    B: tuple
+    E: tuple
+    J_a: tuple
+    J_s: tuple
+
+    @classmethod
+    def of(cls, vehicle) -> "VehicleModel":
+        """From a plant with the vehicle interface (``linear_model()``, ``J_a``, ``J_s``, ``corner_names``), read
+        before any fault: ``tsfnn.sim`` builds the controller on the plant as compiled, with its nominal values."""
+        A, B, E = vehicle.linear_model()
+        tup = lambda m: tuple(map(tuple, np.asarray(m, dtype=float).tolist()))  # noqa: E731
+        return cls(tuple(vehicle.corner_names), tup(A), tup(B), tup(E), tup(vehicle.J_a), tup(vehicle.J_s))
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """A, B, E, J_a, J_s as float arrays."""
+        return tuple(np.array(m, dtype=float) for m in (self.A, self.B, self.E, self.J_a, self.J_s))
+
+
+def generalized_vehicle_plant(config: Config, model: VehicleModel):
+    """The example's interconnection lifted to a whole half or full car (module docstring, "The whole vehicle").
+
+    Inputs d1_c (every corner's road), d2_c, d3_c (every corner's noises), u_c (every actuator, kN), in that order;
+    outputs e1_c, e2_c, e3_c, y1_c (every corner's travel, m), y2_c (the body acceleration above every corner,
+    m/s^2); c in ``model.corners`` order within each group. States: the vehicle in xi = x - E_1 z_r, then each
+    corner's ActNom, Wact, Wab, Wsd.
+    """
+    ct = _control()
+    A, Bu, E, J_a, J_s = model.arrays()
+    n, corners = A.shape[0] // 2, model.corners
+    E0, E1 = E[:, 0::2], E[:, 1::2]  # (2 n, n_c) each: z_r_c and dz_r_c
+    B = np.hstack([A @ E1 + E0, Bu * FORCE_UNIT_N])  # (2 n, 2 n_c): inputs r_c (m), fs_c (kN)
+    zero = np.zeros_like(J_a)
+    C = np.vstack([np.hstack([J_a, zero]), J_s @ A[n:]])  # (2 n_c, 2 n): sd_c, ab_c
+    D = np.vstack([np.zeros((len(corners), B.shape[1])), J_s @ B[n:]])  # J_s E[n:] = 0: no road in ab_c but A E1
+    s = [f"_{c}" for c in corners]
+    car = ct.ss(
+        A,
+        B,
+        C,
+        D,
+        inputs=[f"r{c}" for c in s] + [f"fs{c}" for c in s],
+        outputs=[f"sd{c}" for c in s] + [f"ab{c}" for c in s],
+        name="car",
+    )
+    blocks = [b for c in s for b in _corner_blocks(ct, config, c)]
+    group = lambda *names: [f"{name}{c}" for name in names for c in s]  # noqa: E731
+    P = ct.interconnect(
+        [car, *blocks], inplist=group("d1", "d2", "d3", "u"), outlist=group("e1", "e2", "e3", "y1", "y2"), name="carc"
+    )
+    return ct.ss(P.A, P.B, P.C, P.D, inputs=P.input_labels, outputs=P.output_labels, name="carc")
 
 
 @dataclass(frozen=True)
@@ -322,16 +445,28 @@ def design(config: Config, plant: "PlantConfig | ExamplePlant") -> HinfDesign:
     sb10ad calls of the bisection, each verified): the cases of a batch that share a design pay for it once per
     worker. The returned design is shared: do not modify its arrays.
     """
+    return _design(config, generalized_plant(config, plant), nmeas=2, ncon=1)
+
+
+@functools.lru_cache(maxsize=8)
+def design_vehicle(config: Config, model: VehicleModel) -> HinfDesign:
+    """The whole-vehicle design (module docstring, "The whole vehicle") on ``model`` (:meth:`VehicleModel.of`);
+    cached as :func:`design` (the full car's synthesis takes about 3 s). K: y = [sd_c..., ab_c...] -> u_c (kN)."""
+    n_c = len(model.corners)
+    return _design(config, generalized_vehicle_plant(config, model), nmeas=2 * n_c, ncon=n_c)
+
+
+def _design(config: Config, P, nmeas: int, ncon: int) -> HinfDesign:
+    """Synthesis on the generalized plant P, the order reduction asked, ActNom (in N) on every control output."""
     ct = _control()
-    P = generalized_plant(config, plant)
-    syn = synthesize(P, nmeas=2, ncon=1, gamma_margin=config.gamma_margin, gamma_rtol=config.gamma_rtol)
+    syn = synthesize(P, nmeas=nmeas, ncon=ncon, gamma_margin=config.gamma_margin, gamma_rtol=config.gamma_rtol)
     K, gamma_K = syn.K, syn.gamma_achieved
     if config.order and config.order < K.nstates:
         try:
             K = ct.balred(K, config.order)
         except ValueError as err:
             raise ConfigError("controller.order", f"balanced truncation to {config.order} failed: {err}") from None
-        cl = _closed_loop(ct, P, K, 2, 1)
+        cl = _closed_loop(ct, P, K, nmeas, ncon)
         if not np.all(np.linalg.eigvals(cl.A).real < 0):
             raise ConfigError(
                 "controller.order",
@@ -340,6 +475,8 @@ def design(config: Config, plant: "PlantConfig | ExamplePlant") -> HinfDesign:
             )
         gamma_K = float(ct.linfnorm(cl)[0])
     act = ct.tf2ss(ct.tf([FORCE_UNIT_N], [1.0 / config.actuator_bandwidth, 1.0]))
+    if ncon > 1:  # one ActNom per actuator
+        act = ct.append(*[act] * ncon)
     law = ct.series(ct.ss(K.A, K.B, K.C, K.D), act)  # y -> fs (N)
     return HinfDesign(P=P, synthesis=syn, K=K, gamma_K=gamma_K, controller=law)
 
@@ -409,5 +546,55 @@ class HinfController(Controller):
         return np.array((self._sd, self._ab))
 
 
+class HinfVehicleController(Controller):
+    """The whole-vehicle law (module docstring, "The whole vehicle"): a discrete state space at the control period,
+
+        xk(k+1) = Ad xk(k) + Bd y(k),  u(k) = Cd xk(k) + Dd y(k),  y(k) = [sd_c(k)..., ab_c(k)...],
+
+    with sd_c = z_s_c - z_u_c (m) and ab_c = (dz_s_c(k) - dz_s_c(k-1)) / T (m/s^2, 0 at the first call) of each
+    corner (``vehicle.corner_states``: the chassis point above the wheel), u one force per actuator (N).
+
+    Args:
+        hinf: the design (:func:`design_vehicle`).
+        control_period: s.
+        corner_states: x -> (n_corners, 4) [z_s_c, dz_s_c, z_u_c, dz_u_c] (the plant's ``corner_states``).
+        corners: the corner names, which suffix the signal names.
+    """
+
+    def __init__(self, hinf: HinfDesign, control_period: float, corner_states, corners: tuple[str, ...]):
+        ct = _control()
+        self.design = hinf
+        self.period = float(control_period)
+        self.corner_states = corner_states
+        d = ct.c2d(hinf.controller, self.period, method="zoh")
+        self.Ad, self.Bd, self.Cd, self.Dd = (np.asarray(m, dtype=float) for m in (d.A, d.B, d.C, d.D))
+        self.signal_names = tuple(f"{name}_{c}" for c in corners for name in HinfController.signal_names)
+        self.reset()
+
+    def reset(self) -> None:
+        self.xk = np.zeros(self.Ad.shape[0])
+        self._v_prev = None
+        self._y = np.zeros(self.Bd.shape[1])
+
+    def compute(self, t: float, x: np.ndarray, u_prev) -> np.ndarray:
+        xs = self.corner_states(x)  # (n_corners, 4)
+        v = xs[:, 1]
+        ab = np.zeros_like(v) if self._v_prev is None else (v - self._v_prev) / self.period
+        self._v_prev = v
+        self._y = y = np.concatenate([xs[:, 0] - xs[:, 2], ab])
+        self.xk, u = self.Ad @ self.xk + self.Bd @ y, self.Cd @ self.xk + self.Dd @ y
+        return u
+
+    def signals(self) -> np.ndarray:
+        """[sd_c, ab_c] of each corner in turn (``signal_names``), as :class:`~tsfnn.controllers.base.PerCorner`."""
+        return self._y.reshape(2, -1).T.ravel()
+
+
 def build(config: Config, plant, control_period: float) -> HinfController:
     return HinfController(design(config, plant), control_period)
+
+
+def build_vehicle(config: Config, vehicle, control_period: float) -> HinfVehicleController:
+    """The whole-vehicle design on a half or full car (``design = "vehicle"``), given the plant itself (tsfnn.sim)."""
+    model = VehicleModel.of(vehicle)
+    return HinfVehicleController(design_vehicle(config, model), control_period, vehicle.corner_states, model.corners)
