@@ -3,6 +3,7 @@
     python3 experiments/robustness.py [--duration 40] [--figure docs/img/robustness_freq.png] > tables.md
     python3 experiments/robustness.py --mismatch-table runs/mismatch      # (b) from experiments/sweep_mismatch.toml
     python3 experiments/robustness.py --seeds-table runs/compare_seeds    # the README's comparison, compare_seeds.toml
+    python3 experiments/robustness.py --vehicle                           # H-infinity on the half and full car
 
 (a) every linear controller's closed-loop eigenvalues on eq. (4) with K_a and K_t multiplied by 1 ... 100
 (``tsfnn.analysis.stability_table``): the smallest damping ratio, or the largest real part when unstable;
@@ -13,6 +14,12 @@ batch folder of ``experiments/sweep_mismatch.toml`` the measured table (``--mism
 plant and with K_a and K_t x50 from t = 0 (the paper's fault, lasting). The runs start from the paper's x0 and the
 first 5 s are left out of the estimate. A measured curve is drawn only for a run that stays linear: not diverged
 and saturated (|u| = u_max) in less than 1 % of its rows; the table says which were left out and why.
+
+``--vehicle``: H-infinity on the default half and full car (``[vehicle]``), per corner (each corner's quarter-car
+design, as tsfnn.controllers.base.PerCorner runs it) and on the whole vehicle (``design = "vehicle"``), each law
+closed on the vehicle's linear model (tsfnn.vehicles.vehicle_matrices): the largest real part of the closed loop's
+eigenvalues, and the largest factor on K_a and K_t (front-left corner alone, then every corner) up to which it stays
+stable (the first loss of stability on a grid of 2001 factors from 1 to 100, steps of 0.23 %).
 """
 
 from __future__ import annotations
@@ -208,13 +215,87 @@ def mismatch_table(out_dir) -> str:
     return "\n".join(out)
 
 
+def _vehicle_loop(car, law, factors: dict[str, float], corners) -> np.ndarray:
+    """The continuous closed loop of ``law`` (y = [sd_c..., ab_c...] -> fs_c in N) on ``car``'s linear model with the
+    ``corners``' coefficients multiplied by ``factors``: the state [x, law's state]."""
+    from tsfnn.plant import COEFFICIENTS
+    from tsfnn.vehicles import vehicle_matrices
+
+    coef = {k: np.array(car.nominal[k], dtype=float) for k in COEFFICIENTS}
+    for i, c in enumerate(car.corner_names):
+        if c in corners:
+            for k, f in factors.items():
+                coef[k][i] *= f
+    A, B, _ = vehicle_matrices(car.mass_diag, car.J_a, car.J_u, *(coef[k] for k in COEFFICIENTS))
+    n, n_c = car.n_dof, len(car.corner_names)
+    zero = np.zeros_like(car.J_a)
+    Cy = np.vstack([np.hstack([car.J_a, zero]), car.J_s @ A[n:]])  # sd_c, ab_c = J_s ddq
+    Dy = np.vstack([np.zeros((n_c, n_c)), car.J_s @ B[n:]])
+    assert not np.any(law.D)  # strictly proper (ActNom)
+    return np.block([[A, B @ law.C], [law.B @ Cy, law.A + law.B @ Dy @ law.C]])
+
+
+def _per_corner_law(car, cfg):
+    """The corners' quarter-car laws side by side, inputs reordered to [sd_c..., ab_c...]."""
+    import control
+
+    from tsfnn.controllers import hinf
+
+    laws = [hinf.design(cfg, p).controller for p in car.corner_plants()]
+    whole = control.append(*laws)  # inputs [sd_0, ab_0, sd_1, ab_1, ...]
+    n_c = len(laws)
+    order = [2 * i for i in range(n_c)] + [2 * i + 1 for i in range(n_c)]
+    return control.ss(whole.A, whole.B[:, order], whole.C, whole.D[:, order])
+
+
+def vehicle_table() -> str:
+    from tsfnn.config import VehicleConfig
+    from tsfnn.controllers import hinf
+    from tsfnn.vehicles import FullCar, HalfCar
+
+    grid = np.geomspace(1.0, 100.0, 2001)[1:]
+    head = (
+        "| vehicle | H-infinity | order of K | closed-loop norm | max Re, nominal (1/s) | stable up to: fl x | all x |"
+    )
+    lines = [head, "|---|---|---|---|---|---|---|"]
+    for cls in (HalfCar, FullCar):
+        car = cls(VehicleConfig(type=cls.TYPE))
+        cfg = controller_config_from_mapping({"type": "hinf"})
+        whole = hinf.design_vehicle(cfg, hinf.VehicleModel.of(car))
+        quarter = [hinf.design(cfg, p) for p in car.corner_plants()]
+        rows = (
+            (
+                "per corner",
+                _per_corner_law(car, cfg),
+                " / ".join(dict.fromkeys(f"{q.gamma_K:.3f}" for q in quarter)),
+                sum(q.order for q in quarter),
+            ),  # fmt: skip
+            ("whole vehicle", whole.controller, f"{whole.gamma_K:.3f}", whole.order),
+        )
+        for label, law, gamma, order in rows:
+            cells = [f"{np.linalg.eigvals(_vehicle_loop(car, law, {}, ())).real.max():+.3g}"]
+            for corners in (car.corner_names[:1], car.corner_names):
+                last = 1.0
+                for f in grid:
+                    if np.linalg.eigvals(_vehicle_loop(car, law, {"K_a": f, "K_t": f}, corners)).real.max() >= 0:
+                        break
+                    last = f
+                cells.append("unstable at x1" if cells[0][0] == "+" else f"{last:.3g}")
+            lines.append(f"| {cls.TYPE} | {label} | {order} | {gamma} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=40.0, help="s, each ISO run")
     ap.add_argument("--figure", default=str(ROOT / "docs" / "img" / "robustness_freq.png"))
     ap.add_argument("--mismatch-table", metavar="DIR", help="print (b)'s table from a sweep_mismatch batch folder")
     ap.add_argument("--seeds-table", metavar="DIR", help="print the README's table from a compare_seeds batch folder")
+    ap.add_argument("--vehicle", action="store_true", help="print H-infinity's table on the half and full car")
     args = ap.parse_args(argv)
+    if args.vehicle:
+        print(vehicle_table())
+        return 0
     if args.mismatch_table:
         print(mismatch_table(args.mismatch_table))
         return 0
