@@ -15,7 +15,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from tsfnn.config import ConfigError, PlantConfig, VehicleConfig, experiment_from_mapping, load_experiment
+from tsfnn.config import CORNERS, ConfigError, PlantConfig, VehicleConfig, experiment_from_mapping, load_experiment
 from tsfnn.controllers import CONTROLLER_TYPES
 from tsfnn.results import vehicle_columns
 from tsfnn.sim import simulate
@@ -195,6 +195,44 @@ def test_the_half_car_with_equal_axles_is_two_quarter_cars():
             for k, tol in (("z_s", 1e-9), ("dz_s", 1e-8), ("z_u", 1e-9), ("u", 1e-5), ("F_z", 1e-5)):
                 np.testing.assert_allclose(half[f"{k}_{c}"], quarter[k], rtol=0, atol=tol, err_msg=f"{ctrl} {k}_{c}")
         assert np.abs(quarter["u"]).max() > 100.0
+
+
+class _Plain:
+    """A controller forwarded through plain Python methods: no compiled kernel for PerCorner or the loop to see."""
+
+    def __init__(self, inner):
+        self.inner, self.signal_names = inner, inner.signal_names
+
+    def reset(self):
+        self.inner.reset()
+
+    def compute(self, t, x, u_prev):
+        return self.inner.compute(t, np.array(x), u_prev)
+
+    def signals(self):
+        return self.inner.signals()
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_the_per_corner_tsfnn_runs_its_rows_as_the_plain_python_wrapper_does(kind):
+    """The fast paths of a per-corner T-S FNN (PerCorner reading the kernels' signals, the vehicle rows) give the
+    rows, bit for bit, of the same controllers called through plain Python (the general path of PerCorner)."""
+    from tsfnn.controllers import build_controller
+    from tsfnn.controllers.base import PerCorner
+    from tsfnn.vehicles import make_plant
+
+    cfg = _scenario(kind, controller="tsfnn", duration=0.4)
+    plain = PerCorner(
+        lambda p, T: _Plain(build_controller(cfg.controller, p, T)), make_plant(cfg), cfg.sim.control_period
+    )
+    a, b = simulate(cfg), simulate(cfg, controller=plain)
+    assert a.divergence is None and b.divergence is None and len(a) == cfg.sim.n_steps
+    for c in a.column_names:
+        assert a[c].tobytes() == b[c].tobytes(), c
+    assert a.signals.keys() == b.signals.keys() and len(a.signals) == 27 * len(CORNERS[kind])
+    for s in a.signals:
+        assert a.signals[s].tobytes() == b.signals[s].tobytes(), s
+    assert np.abs(a.signals[f"e_norm_{KINDS[kind][2]}"]).max() > 0 and np.abs(a[f"u_{KINDS[kind][2]}"]).max() > 100
 
 
 SLOW = {"mpc", "hinf"}

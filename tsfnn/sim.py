@@ -496,6 +496,15 @@ class _PythonChunks:
         self.set_x = struct.Struct(f"{len(plant.state_adr)}d").pack_into  # x[:] = xs, without numpy's sequence path
         self.single = n_act == 1  # one actuator: forces are floats, as the quarter car's controllers give
         self.act = 0 if self.single else slice(0, n_act)
+        if not self.single:  # a vehicle: its roads written and its state and sensors read as runs of doubles
+            data, n = plant.data, len(plant.state_adr) // 2
+            if plant.state_adr != tuple(range(n)) + tuple(plant.model.nq + i for i in range(n)):
+                raise ValueError("a vehicle's state must be qpos[:n] ++ qvel[:n] (tsfnn.vehicles)")
+            self.buffers = [memoryview(a).cast("B") for a in (data.qpos, data.qvel, data.sensordata)]
+            self.road_at = (8 * self.road_q.start, 8 * self.road_v.start)  # byte offsets of the road joints
+            self.put_road = struct.Struct(f"{len(plant.corner_names)}d").pack_into
+            self.read_q = struct.Struct(f"{n}d").unpack_from  # the chassis' and wheels' q (or dq)
+            self.read_sensors = struct.Struct(f"{plant.model.nsensordata}d").unpack_from
         # MuJoCo's warning counter, bound once: building the view costs about as much as the rest of a short chunk
         self.badqacc = plant.data.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)]
         # the non-ideal plant (module docstring, 3', 3'', 4')
@@ -565,11 +574,12 @@ class _PythonChunks:
         names, n_act, acc_sel = plant.state_names, len(plant.input_names), plant.acceleration_sel
         t, every = sim.t, sim.every
         tl = t[k0:k1].tolist()
-        # this block's road, row k at k - k0: the quarter car's as Python floats, a vehicle's as rows (one per wheel)
-        z_r, dz_r = sim.z_r[k0:k1], sim.dz_r[k0:k1]
-        if single:
-            z_r, dz_r = z_r.tolist(), dz_r.tolist()
-        xs_log, acc_log = [], []  # this block's states and accelerations, written to the logs at its end
+        # this block's road, row k at k - k0: the quarter car's as Python floats, a vehicle's as lists (one per wheel)
+        z_r, dz_r = sim.z_r[k0:k1].tolist(), sim.dz_r[k0:k1].tolist()
+        if not single:  # a vehicle's rows (__init__): its road joints, qpos, qvel and sensordata as bytes
+            put_road, read_q, read_sensors = self.put_road, self.read_q, self.read_sensors
+            (bq, bv, bs), (rq, rv) = self.buffers, self.road_at
+        xs_log, acc_log = [], []  # this block's states and accelerations (a vehicle's sensordata), logged at its end
         control_rows, u_cmds, us = [], [], []  # its control rows and their commands and forces, held for a period
         u_cmd_log, u_log, sig_log = logs.u_cmd, logs.u, logs.sig
         u_max, lim = plant.config.u_max, sim.config.sim.divergence_limit
@@ -589,9 +599,14 @@ class _PythonChunks:
         divergence = None
         k = k0
         for k in range(k0, k1):
-            qpos[road_q] = z_r[k - k0]
-            qvel[road_v] = dz_r[k - k0]
-            xs = get_x(qpos.tolist() + qvel.tolist())  # Python floats: cheaper to compare and pass on than numpy's
+            if single:
+                qpos[road_q] = z_r[k - k0]
+                qvel[road_v] = dz_r[k - k0]
+                xs = get_x(qpos.tolist() + qvel.tolist())  # Python floats: cheaper to compare and pass on than numpy's
+            else:
+                put_road(bq, rq, *z_r[k - k0])
+                put_road(bv, rv, *dz_r[k - k0])
+                xs = read_q(bq) + read_q(bv)
             # |x| <= lim; a NaN fails it at the first place, and MuJoCo's own checks reset a non-finite state
             # (reported by tsfnn.diagnostics), so min and max are the whole test
             if not (nlim <= min(xs) and max(xs) <= lim):
@@ -638,7 +653,7 @@ class _PythonChunks:
                 ctrl[0] = slewed
             step(model, data)
             xs_log.append(xs)
-            acc_log.append(sensordata[acc_sel])
+            acc_log.append(sensordata[acc_sel] if single else read_sensors(bs))
             if not ideal:
                 u_log[k] = sensordata[frc_adr]  # the force applied at t_k (actuatorfrc: evaluated at the step's start)
                 if contact:
@@ -651,7 +666,7 @@ class _PythonChunks:
             k = k1
         if xs_log:  # the rows stepped: k0 .. k0 + len - 1
             logs.x[k0 : k0 + len(xs_log)] = xs_log
-            logs.acc[k0 : k0 + len(acc_log)] = acc_log
+            logs.acc[k0 : k0 + len(acc_log)] = acc_log if single else np.array(acc_log)[:, acc_sel]
         # each control row's command held over its period: one slice per control row in a short block (an
         # environment's chunk of a control period or two), else each row of the periods at once
         if len(control_rows) <= 64:

@@ -86,6 +86,11 @@ class PerCorner(Controller):
         self.corner_states = vehicle.corner_states
         self.controllers = tuple(build(p, control_period) for p in vehicle.corner_plants())
         self._sizes = [len(getattr(c, "signal_names", ())) for c in self.controllers]
+        self._computes = tuple(c.compute for c in self.controllers)  # bound once, as the loop binds its compute
+        # A controller whose compute is the T-S FNN's compiled kernel keeps its signals in the kernel's ``sig``
+        # array (its signals() is a copy of it): when every corner's are such, signals() concatenates them directly.
+        kernels = [getattr(c, "compiled_kernel", lambda: None)() for c, n in zip(self.controllers, self._sizes) if n]
+        self._live_signals = tuple(k.sig for k in kernels) if all(k is not None for k in kernels) else None
         self.signal_names = tuple(
             f"{name}_{corner}" if corner else name
             for corner, c in zip(self.corners, self.controllers)
@@ -113,13 +118,15 @@ class PerCorner(Controller):
                 attach(road)
 
     def compute(self, t: float, x: np.ndarray, u_prev):
-        xs = self.corner_states(x)  # (n_corners, 4)
-        if len(self.controllers) == 1:  # one actuator: a float, as the controller's own
-            return self.controllers[0].compute(t, xs[0], u_prev)
-        n = len(self.controllers)
-        up = np.asarray(u_prev, dtype=float).tolist() if np.ndim(u_prev) else [float(u_prev)] * n
-        return np.array([c.compute(t, xs[i], up[i]) for i, c in enumerate(self.controllers)])
+        xs = self.corner_states(x)  # (n_corners, 4); its rows are the corners' x
+        computes = self._computes
+        if len(computes) == 1:  # one actuator: a float, as the controller's own
+            return computes[0](t, xs[0], u_prev)
+        up = np.asarray(u_prev, dtype=float).tolist() if np.ndim(u_prev) else [float(u_prev)] * len(computes)
+        return np.array([f(t, xc, uc) for f, xc, uc in zip(computes, xs, up)])
 
     def signals(self) -> np.ndarray:
-        parts = [np.asarray(c.signals(), dtype=float) for c, n in zip(self.controllers, self._sizes) if n]
+        parts = self._live_signals
+        if parts is None:
+            parts = [np.asarray(c.signals(), dtype=float) for c, n in zip(self.controllers, self._sizes) if n]
         return np.concatenate(parts) if parts else np.zeros(0)
