@@ -9,15 +9,12 @@ that both see the same machine load; the best of each is kept and their ratio pr
 time (``time.process_time``: the machine is shared) and wall time. The bare loop writes the road joints of every
 wheel (the rows the run writes) and calls ``mj_step``, nothing else, on the same model. The load average is printed.
 
-Measured on main 193c312 (every run steps on one BLAS thread, tsfnn.sim.one_blas_thread), load average 0.9-1.2,
-CPU-time ratio (wall the same to 0.02): full car passive 2.18x, skyhook 2.23x, per-corner T-S FNN 4.23x (four
-3125-rule kernels in the Python loop; the compiled loop is the quarter car's), half car passive 2.44x. The issue's
-3x is met by passive and skyhook, not by the per-corner T-S FNN. Where the time goes (cProfile of a 2 s full-car
-T-S FNN run, one BLAS thread): the kernel ``tsfnn._numba.grid_step`` about a third (48 us a call, four a control
-step against 2 x 25 us of physics), ``mj_step`` about a quarter, PerCorner (corner_states, u_prev, the forces) and
-the signals' concatenation together under 10 %, the loop's own Python about 15 %. Before one_blas_thread the
-kernel's deferred-update flush (a BLAS-3 product) ran on OpenBLAS's thread pool: 128 us a call and 18.6-19.7x on
-this shared 2-core machine.
+Measured on branch vehicle (the compiled loop runs the per-corner T-S FNN: tsfnn._numba's Corners kernel, four
+3125-rule kernels and mj_step in one compiled loop), one BLAS thread, a shared machine at load average 3.4,
+CPU-time ratio: full car per-corner T-S FNN 2.68x (was 4.23x in the Python loop), passive 2.59x (the Python loop;
+2.18x on a quieter machine before). Where the per-corner T-S FNN's time goes now: the four kernels (about 25 us
+each a control period, their four 250 KB models streamed through the cache) and mj_step (slower in the run than
+in the bare loop by about 15-50 %: the kernels evict its data), nothing of Python per row.
 """
 
 from __future__ import annotations

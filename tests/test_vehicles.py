@@ -215,17 +215,22 @@ class _Plain:
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_the_per_corner_tsfnn_runs_its_rows_as_the_plain_python_wrapper_does(kind):
-    """The fast paths of a per-corner T-S FNN (PerCorner reading the kernels' signals, the vehicle rows) give the
-    rows, bit for bit, of the same controllers called through plain Python (the general path of PerCorner)."""
+    """A per-corner T-S FNN runs in the compiled loop (tsfnn._numba: its Corners kernel) and gives the rows, bit for
+    bit, of the same controllers called through plain Python in the Python loop (PerCorner's general path, the
+    vehicle's corner_states)."""
     from tsfnn.controllers import build_controller
     from tsfnn.controllers.base import PerCorner
+    from tsfnn.sim import Simulation
     from tsfnn.vehicles import make_plant
 
     cfg = _scenario(kind, controller="tsfnn", duration=0.4)
     plain = PerCorner(
         lambda p, T: _Plain(build_controller(cfg.controller, p, T)), make_plant(cfg), cfg.sim.control_period
     )
-    a, b = simulate(cfg), simulate(cfg, controller=plain)
+    fast = Simulation(cfg)
+    assert fast.compiled and not Simulation(cfg, controller=plain).compiled
+    fast.run()
+    a, b = fast.trajectory(), simulate(cfg, controller=plain)
     assert a.divergence is None and b.divergence is None and len(a) == cfg.sim.n_steps
     for c in a.column_names:
         assert a[c].tobytes() == b[c].tobytes(), c

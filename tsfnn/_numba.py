@@ -7,9 +7,11 @@ Private. Imported only when a controller with a kernel is built with numba insta
 
 Kernels, each a namedtuple of arrays that a controller binds to its ``compute`` and offers to the loop
 (``compiled_kernel()``): :class:`Kernel` (the T-S FNN grid, :func:`grid_step`), :class:`Linear` (a discrete linear
-state-space law on measurements of the state, :func:`linear_step`; ``hinf``). The loop has one body;
-:func:`control_step` is its one call of the controller, and numba picks the kind's step by the kernel's type, so
-the loop is compiled (and cached) once per kind.
+state-space law on measurements of the state, :func:`linear_step`; ``hinf``), and :class:`Corners` (one kernel of
+one kind per corner of a half or full car, ``tsfnn.controllers.base.PerCorner``). The loop has one body, for any
+plant through its addresses (:class:`MjView`: the state, the road joints, the actuators, the acceleration sensors;
+the quarter car is the case of one corner); :func:`commands` is its one call of the controller, numba picks the
+kind's step (:func:`control_step`) by the kernel's type, so the loop is compiled (and cached) once per kind.
 
 Everything is compiled on first use and cached on disk next to this file (numba's ``cache=True``; the cache is
 keyed on this file, so editing the law's module does not invalidate it). The first compile takes about 10 s:
@@ -382,6 +384,40 @@ def linear_step(A, B, C, D, My, Md, xc, xn, xp, st, sig, t, x, u_prev):
     return u
 
 
+# --------------------------------------------------------------------------------------------- a vehicle's corners
+
+#: One kernel per corner of a vehicle (``tsfnn.controllers.base.PerCorner`` whose corners' controllers all offer a
+#: kernel of one kind): kernels (a tuple, corner order), lever (n_corners, n_chassis) the chassis point above each
+#: corner as sum_j lever[c, j] q_j (``tsfnn.vehicles``' ``corner_levers``), xs (n_corners, 4) scratch, sig the
+#: corners' signals one after the other.
+Corners = namedtuple("Corners", "kernels lever xs sig")
+
+
+def corners_kernel(kernels, lever) -> Corners:
+    """The :class:`Corners` kernel of these corners' kernels (all of one kind) and lever arms."""
+    lever = np.ascontiguousarray(lever, dtype=np.float64)
+    assert lever.shape[0] == len(kernels) and len({type(k) for k in kernels}) == 1
+    return Corners(tuple(kernels), lever, np.zeros((len(kernels), 4)), np.zeros(sum(k.sig.size for k in kernels)))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def corner_states(lever, x, xs):
+    """Each corner's [z_s_c, dz_s_c, z_u_c, dz_u_c] from the vehicle's x = [q, dq] into xs (n_corners, 4), the
+    sums of ``tsfnn.vehicles``' ``corner_states`` term by term in its order."""
+    n_c, n_ch = lever.shape
+    n = x.size // 2
+    for c in range(n_c):
+        zs = lever[c, 0] * x[0]
+        dzs = lever[c, 0] * x[n]
+        for j in range(1, n_ch):
+            zs = zs + lever[c, j] * x[j]
+            dzs = dzs + lever[c, j] * x[n + j]
+        xs[c, 0] = zs
+        xs[c, 1] = dzs
+        xs[c, 2] = x[n_ch + c]
+        xs[c, 3] = x[n + n_ch + c]
+
+
 # --------------------------------------------------------------------------------------------- one step, any kind
 
 
@@ -412,76 +448,118 @@ def _control_step(kern, t, x, u_prev):
     return None
 
 
+def commands(kern, t, x, u_prev, u_cmd):
+    """The commands (N, before saturation) of one control period of ``kern`` into ``u_cmd``, one per actuator, from
+    ``u_prev`` (N, one per actuator): a :class:`Corners` kernel steps each corner's kernel on its corner's state
+    (:func:`corner_states`) and its own actuator's force; any other kind is the one actuator's
+    :func:`control_step`. Compiled code only (the loop's one call of the controller)."""
+    raise TypeError("commands is called from compiled code only")
+
+
+@overload(commands, jit_options={"nogil": True})
+def _commands(kern, t, x, u_prev, u_cmd):
+    if getattr(kern, "instance_class", None) is Corners:
+
+        def corners(kern, t, x, u_prev, u_cmd):
+            xs, sig = kern.xs, kern.sig
+            corner_states(kern.lever, x, xs)
+            o = 0
+            for c in range(len(kern.kernels)):
+                k = kern.kernels[c]
+                u_cmd[c] = control_step(k, t, xs[c], u_prev[c])
+                for j in range(k.sig.size):
+                    sig[o + j] = k.sig[j]
+                o += k.sig.size
+
+        return corners
+
+    def one(kern, t, x, u_prev, u_cmd):
+        u_cmd[0] = control_step(kern, t, x, u_prev[0])
+
+    return one
+
+
 # --------------------------------------------------------------------------------------------- the loop
 
 #: Return codes of :func:`closed_loop` (why it stopped before k1).
 DONE, STATE_LIMIT, NAN_COMMAND, BAD_QACC = 0, 1, 2, 3
 
-#: MuJoCo's side of the loop: the struct addresses, live views of its arrays, and the plant's indices (qpos/qvel
-#: addresses of the chassis, the wheel, the road; sensordata address of the accelerometer's z).
+#: MuJoCo's side of the loop: the struct addresses, live views of its arrays, and the plant's indices: state entry
+#: x[pos_x[j]] = qpos[pos_i[j]] and x[vel_x[j]] = qvel[vel_i[j]]; the road joints ir (qpos), irv (qvel), one per
+#: wheel; acc the sensordata addresses of the accelerations logged. The actuators are ctrl[0 .. n_act - 1].
 MjView = namedtuple(
-    "MjView", "model_address data_address qpos qvel ctrl sensordata warning_number i_badqacc ia iav iu iuv ir irv acc_z"
+    "MjView",
+    "model_address data_address qpos qvel ctrl sensordata warning_number i_badqacc pos_i pos_x vel_i vel_x ir irv acc",
 )
-#: The run's time base, road and logs (rows of the trajectory) and the loop's constants.
-Logs = namedtuple("Logs", "t z_r dz_r x_log ddz_s u_cmd_log u_log sig_log every u_max lim")
+#: The run's time base, road (n, n_wheels) and logs (rows of the trajectory: x_log (n, n_x), acc_log (n, n_acc),
+#: u_cmd_log and u_log (n, n_act), sig_log (n, n_sig)) and the loop's constants.
+Logs = namedtuple("Logs", "t z_r dz_r x_log acc_log u_cmd_log u_log sig_log every u_max lim")
 
 _mj_step = numba.types.ExternalFunction("mj_step", numba.types.void(numba.types.uint64, numba.types.uint64))
 
 
 @numba.njit(cache=True)
 def _closed_loop(mj, kern, logs, k0, k1, x, state):
-    """Rows k0 .. k1 - 1; ``state`` = (u_prev, u, u_cmd), carried between calls; returns (first row not done, code)."""
+    """Rows k0 .. k1 - 1; ``state`` (3, n_act) = (u_prev, u, u_cmd) per actuator, carried between calls; ``x``
+    (n_x,) the controller's x at the last control row; returns (first row not done, code)."""
     qpos, qvel, ctrl, sensordata = mj.qpos, mj.qvel, mj.ctrl, mj.sensordata
-    ia, iav, iu, iuv, ir, irv, acc_z = mj.ia, mj.iav, mj.iu, mj.iuv, mj.ir, mj.irv, mj.acc_z
-    t, z_r, dz_r, x_log, ddz_s = logs.t, logs.z_r, logs.dz_r, logs.x_log, logs.ddz_s
+    pos_i, pos_x, vel_i, vel_x, ir, irv, acc = mj.pos_i, mj.pos_x, mj.vel_i, mj.vel_x, mj.ir, mj.irv, mj.acc
+    t, z_r, dz_r, x_log, acc_log = logs.t, logs.z_r, logs.dz_r, logs.x_log, logs.acc_log
     u_cmd_log, u_log, sig_log = logs.u_cmd_log, logs.u_log, logs.sig_log
     every, u_max, lim = logs.every, logs.u_max, logs.lim
     sig = kern.sig
     n = t.size
-    n_sig = sig.size
+    n_sig, n_x, n_act = sig.size, x.size, state.shape[1]
     nlim = -lim
     u_prev, u, u_cmd = state[0], state[1], state[2]
+    xk = np.empty(n_x)  # the state at row k
     code = DONE
     k = k0
     while k < k1:
-        qpos[ir] = z_r[k]
-        qvel[irv] = dz_r[k]
-        x0 = qpos[ia]
-        x1 = qvel[iav]
-        x2 = qpos[iu]
-        x3 = qvel[iuv]
-        if not (nlim <= x0 <= lim and nlim <= x1 <= lim and nlim <= x2 <= lim and nlim <= x3 <= lim):
+        for j in range(ir.size):
+            qpos[ir[j]] = z_r[k, j]
+            qvel[irv[j]] = dz_r[k, j]
+        for j in range(pos_i.size):
+            xk[pos_x[j]] = qpos[pos_i[j]]
+        for j in range(vel_i.size):
+            xk[vel_x[j]] = qvel[vel_i[j]]
+        inside = True
+        for j in range(n_x):
+            inside = inside and nlim <= xk[j] <= lim
+        if not inside:
             code = STATE_LIMIT
             break
         if k % every == 0:
-            x[0] = x0
-            x[1] = x1
-            x[2] = x2
-            x[3] = x3
-            u_cmd = control_step(kern, t[k], x, u_prev)
-            u = u_max if u_cmd > u_max else (-u_max if u_cmd < -u_max else u_cmd)
-            if u != u:
+            for j in range(n_x):
+                x[j] = xk[j]
+            commands(kern, t[k], x, u_prev, u_cmd)
+            nan = False
+            for i in range(n_act):
+                c = u_cmd[i]
+                u[i] = u_max if c > u_max else (-u_max if c < -u_max else c)
+                nan = nan or u[i] != u[i]
+            if nan:
                 code = NAN_COMMAND
                 break
-            ctrl[0] = u
-            u_prev = u
+            for i in range(n_act):
+                ctrl[i] = u[i]
+                u_prev[i] = u[i]
             end = min(k + every, n)
             for r in range(k, end):
-                u_cmd_log[r] = u_cmd
-                u_log[r] = u
+                for i in range(n_act):
+                    u_cmd_log[r, i] = u_cmd[i]
+                    u_log[r, i] = u[i]
                 for j in range(n_sig):
                     sig_log[r, j] = sig[j]
             if mj.warning_number[mj.i_badqacc] != 0:
                 code = BAD_QACC
                 break
         _mj_step(mj.model_address, mj.data_address)
-        x_log[k, 0] = x0
-        x_log[k, 1] = x1
-        x_log[k, 2] = x2
-        x_log[k, 3] = x3
-        ddz_s[k] = sensordata[acc_z]
+        for j in range(n_x):
+            x_log[k, j] = xk[j]
+        for j in range(acc.size):
+            acc_log[k, j] = sensordata[acc[j]]
         k += 1
-    state[0], state[1], state[2] = u_prev, u, u_cmd
     return k, code
 
 
@@ -538,10 +616,15 @@ def loop_unavailable() -> str:
     return _BINDING.reason
 
 
-def mj_view(model, data, ia, iav, iu, iuv, ir, irv, acc_z) -> MjView:
-    """The :class:`MjView` of a MuJoCo model and data with the plant's indices."""
+def mj_view(model, data, state_adr, road_adr, acc) -> MjView:
+    """The :class:`MjView` of a MuJoCo model and data with a plant's addresses (the vehicle interface of
+    ``tsfnn.plant.QuarterCar``): ``state_adr`` into qpos ++ qvel, ``road_adr`` (qpos, qvel) an index or a slice
+    each, ``acc`` a sensordata address or a list of them."""
     import mujoco
 
+    sa = np.asarray(state_adr, dtype=np.int64)
+    pos_x, vel_x = np.flatnonzero(sa < model.nq), np.flatnonzero(sa >= model.nq)
+    joints = lambda adr, size: np.atleast_1d(np.arange(size)[adr]).astype(np.int64)  # noqa: E731
     return MjView(
         model._address,
         data._address,
@@ -551,13 +634,13 @@ def mj_view(model, data, ia, iav, iu, iuv, ir, irv, acc_z) -> MjView:
         data.sensordata,
         data.warning.number,
         int(mujoco.mjtWarning.mjWARN_BADQACC),
-        ia,
-        iav,
-        iu,
-        iuv,
-        ir,
-        irv,
-        acc_z,
+        sa[pos_x],
+        pos_x,
+        sa[vel_x] - model.nq,
+        vel_x,
+        joints(road_adr[0], model.nq),
+        joints(road_adr[1], model.nv),
+        np.atleast_1d(np.asarray(acc, dtype=np.int64)),
     )
 
 

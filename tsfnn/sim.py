@@ -17,8 +17,10 @@ The row stores x_k, z_r, dz_r, ddz_s, u_cmd, u, F_z of eq. (2) and the coefficie
 A half or full car (``[vehicle]``, :mod:`tsfnn.vehicles`) runs in the same loop through the plant's addresses: the
 road under each wheel (the front wheels at t, the rear ones (a + b) / speed later, on their tracks), the state
 [q, dq], one force per actuator (each corner's controller through ``PerCorner``, or a whole-vehicle design), the
-chassis accelerations; its rows are the columns of :func:`tsfnn.results.vehicle_columns`. The compiled loop below is
-the quarter car's only.
+chassis accelerations; its rows are the columns of :func:`tsfnn.results.vehicle_columns`. The compiled loop below
+runs it too when every corner's controller is a compiled kernel of one kind (``PerCorner.compiled_kernel``: the
+per-corner T-S FNN or hinf; tsfnn._numba's ``Corners``), the corners' states summed as the vehicle's
+``corner_states`` sums them.
 
 Events are handled outside the step loop: faults in ``run_chunk`` between inner chunks (a chunk ends at each fault
 row), progress between the chunks of ``run``. The inner loop (steps 2-4) has two implementations, chosen once per
@@ -696,42 +698,37 @@ class _CompiledChunks:
     def offer(cls, sim: Simulation):
         kernel = getattr(sim.controller, "compiled_kernel", None)
         kern = kernel() if kernel is not None else None
-        if kern is None or len(sim.signal_names) != kern.sig.size:
+        if kern is None:
             return None
         from . import _numba  # loaded by the controller already
 
+        if type(kern) is tuple:  # PerCorner on a vehicle: one kernel per corner, all of one kind (a plain tuple)
+            kern = _numba.corners_kernel(kern, sim.plant.corner_levers)
+        if len(sim.signal_names) != kern.sig.size:
+            return None
         run = _numba.closed_loop()
         return None if run is None else cls(sim, run, kern, _numba)
 
     def __init__(self, sim: Simulation, run, kern, _numba):
         plant, logs, cfg = sim.plant, sim._logs, sim.config
         self.sim, self.run_rows, self.kern, self.codes = sim, run, kern, _numba
-        self.mj = _numba.mj_view(
-            plant.model,
-            plant.data,
-            plant.qpos_adr["chassis"],
-            plant.dof_adr["chassis"],
-            plant.qpos_adr["wheel"],
-            plant.dof_adr["wheel"],
-            plant.qpos_adr["road"],
-            plant.dof_adr["road"],
-            plant.accelerometer_adr,
-        )
+        self.mj = _numba.mj_view(plant.model, plant.data, plant.state_adr, plant.road_adr, plant.acceleration_sel)
+        rows = lambda a: a.reshape(len(a), -1)  # noqa: E731 (the quarter car's (n,) columns as (n, 1) views)
         self.logs = _numba.Logs(
             sim.t,
-            sim.z_r,
-            sim.dz_r,
+            rows(sim.z_r),
+            rows(sim.dz_r),
             logs.x,
-            logs.acc,
-            logs.u_cmd,
-            logs.u,
+            rows(logs.acc),
+            rows(logs.u_cmd),
+            rows(logs.u),
             logs.sig,
             sim.every,
-            float(cfg.plant.u_max),
+            float(plant.config.u_max),
             float(cfg.sim.divergence_limit),
         )
-        self.x = np.empty(4)
-        self.state = np.zeros(3)  # u_prev, u, u_cmd, carried between chunks
+        self.x = np.empty(len(plant.state_adr))
+        self.state = np.zeros((3, len(plant.input_names)))  # u_prev, u, u_cmd per actuator, carried between chunks
         # compile (or load) the loop for this kernel's kind now, with an empty chunk: not counted as simulation time
         with _numba.compiling(run, self.mj, kern, self.logs, 0, 0, self.x, self.state):
             run(self.mj, kern, self.logs, 0, 0, self.x, self.state)
@@ -745,7 +742,8 @@ class _CompiledChunks:
         if code == c.DONE:
             return k, None
         lim, t_k = self.sim.config.sim.divergence_limit, float(self.sim.t[k])
+        names = self.sim.plant.state_names
         if code == c.STATE_LIMIT:  # stopped before the control step: the state is in qpos, qvel
-            return k, Divergence(t_k, tuple(self.sim.plant.state().tolist()), _state_limit(lim))
+            return k, Divergence(t_k, tuple(self.sim.plant.state().tolist()), _state_limit(lim), state_names=names)
         reason = _NAN_COMMAND if code == c.NAN_COMMAND else _BAD_QACC
-        return k, Divergence(t_k, tuple(float(v) for v in self.x), reason)
+        return k, Divergence(t_k, tuple(float(v) for v in self.x), reason, state_names=names)

@@ -126,21 +126,12 @@ class _Vehicle:
             J_a[:, 2] = self.corner_y
         J_a[:, n_ch:] = -np.eye(n_c)
         self.J_a = J_a
+        #: (n_corners, n_chassis): the chassis point above corner c moves by sum_j corner_levers[c, j] q_j
+        self.corner_levers = J_a[:, :n_ch].copy()
         self.J_s = np.where(np.arange(n) < n_ch, J_a, 0.0)
         self.J_u = np.zeros((n_c, n))
         self.J_u[:, n_ch:] = np.eye(n_c)
         self.mass_diag = np.concatenate([[self.m_body], self.inertia, self.m_us])
-        zero = np.zeros_like(self.J_s)
-        # [z_s_c, dz_s_c, z_u_c, dz_u_c] of every corner from x = [q, dq], one matrix (4 n_corners, 2 n)
-        self._corner_map = np.stack(
-            [
-                np.hstack([self.J_s, zero]),
-                np.hstack([zero, self.J_s]),
-                np.hstack([self.J_u, zero]),
-                np.hstack([zero, self.J_u]),
-            ],
-            axis=1,
-        ).reshape(4 * n_c, 2 * n)
 
         self.model = m = mujoco.MjModel.from_xml_path(str(model_path or MODELS[self.TYPE]))
         self.data = mujoco.MjData(m)
@@ -280,8 +271,15 @@ class _Vehicle:
         return vehicle_matrices(self.mass_diag, self.J_a, self.J_u, *(self._current(k) for k in COEFFICIENTS))
 
     def corner_states(self, x: np.ndarray) -> np.ndarray:
-        """Each corner's [z_s_c, dz_s_c, z_u_c, dz_u_c] from x, (n_corners, 4): z_s_c = z - x_c theta + y_c phi."""
-        return (self._corner_map @ np.asarray(x, dtype=float)).reshape(-1, 4)
+        """Each corner's [z_s_c, dz_s_c, z_u_c, dz_u_c] from x, (n_corners, 4): z_s_c = z - x_c theta + y_c phi,
+        summed term by term in this order (the compiled loop's ``tsfnn._numba.corner_states`` sums the same)."""
+        x = np.asarray(x, dtype=float)
+        n, n_ch, lever = self.n_dof, len(self.chassis_names), self.corner_levers
+        zs, dzs = lever[:, 0] * x[0], lever[:, 0] * x[n]
+        for j in range(1, n_ch):
+            zs = zs + lever[:, j] * x[j]
+            dzs = dzs + lever[:, j] * x[n + j]
+        return np.column_stack([zs, dzs, x[n_ch:n], x[n + n_ch :]])
 
     def corner_plants(self) -> tuple[PlantConfig, ...]:
         """Each corner's nominal quarter car: the sprung mass its static load carries (F_a_c / g), its wheel and

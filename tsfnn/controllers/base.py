@@ -125,6 +125,15 @@ class PerCorner(Controller):
         up = np.asarray(u_prev, dtype=float).tolist() if np.ndim(u_prev) else [float(u_prev)] * len(computes)
         return np.array([f(t, xc, uc) for f, xc, uc in zip(computes, xs, up)])
 
+    def compiled_kernel(self):
+        """The corners' compiled kernels (``tsfnn._numba``) when every corner's ``compute`` is one, all of one kind:
+        on the quarter car its one kernel (the controller itself), else a tuple in ``corner_names`` order, which the
+        loop (tsfnn.sim) may run compiled whole with the vehicle's lever arms; else None."""
+        kernels = [getattr(c, "compiled_kernel", lambda: None)() for c in self.controllers]
+        if any(k is None for k in kernels) or len({type(k) for k in kernels}) != 1:
+            return None
+        return kernels[0] if len(kernels) == 1 else tuple(kernels)
+
     def signals(self) -> np.ndarray:
         parts = self._live_signals
         if parts is None:
