@@ -101,6 +101,58 @@ def test_a_zero_force_episode_is_the_passive_run_bit_for_bit():
         assert episode[c].tobytes() == passive[c].tobytes(), c
 
 
+def _compiled_loop_here():
+    from tsfnn._speed import NUMBA
+
+    if not NUMBA.enabled:
+        return False
+    from tsfnn import _numba
+
+    return not _numba.loop_unavailable()
+
+
+@pytest.mark.skipif(not _compiled_loop_here(), reason="no numba or no compiled loop here")
+def test_an_ideal_episode_runs_compiled_and_is_the_python_loops_bit_for_bit(monkeypatch):
+    """A varying action with a tire fault inside a period (row 401): the compiled loop around the held action, and
+    its compiled reward terms, give the rows, observations, rewards and infos of the Python loop exactly."""
+    from tsfnn._speed import NUMBA
+
+    overrides = {**SHORT, "faults": [{"time": 0.2005, "K_t_factor": 3.0, "C_t_factor": 2.0}]}
+    actions = np.sin(np.arange(500) * 0.05).astype(np.float32)
+    out = []
+    for enabled in (True, False):
+        monkeypatch.setattr(NUMBA, "enabled", enabled)
+        env = gymnasium.make("tsfnn/Suspension-v0", experiment=PAPER, overrides=overrides)
+        steps = [env.reset()[0]]
+        for a in actions:
+            steps.append(env.step(np.array([a])))
+        assert env.unwrapped._sim.compiled == enabled
+        out.append((steps, env.unwrapped.trajectory()))
+    (fast, a), (slow, b) = out
+    assert fast[0].tobytes() == slow[0].tobytes()
+    for f, s in zip(fast[1:], slow[1:]):
+        assert f[0].tobytes() == s[0].tobytes() and f[1:4] == s[1:4] and f[4] == s[4]
+    for c in b.columns:
+        assert a[c].tobytes() == b[c].tobytes(), c
+    assert fast[-1][3] and np.abs(a["u"]).max() > 2000.0 and a["K_t"][-1] == 3.0 * a["K_t"][0]
+
+
+@pytest.mark.parametrize(
+    "more",
+    [
+        {"sensors.noise_std": [1e-4, 1e-3, 1e-4, 1e-3]},
+        {"actuator.time_constant": 0.002},
+        {"tire.model": "contact"},
+    ],
+    ids=["sensors", "lagging actuator", "contact tire"],
+)
+def test_a_non_ideal_experiment_keeps_the_python_loop(more):
+    env = gymnasium.make("tsfnn/Suspension-v0", experiment=PAPER, overrides={**SHORT, **more})
+    env.reset()
+    env.step(np.array([0.5], np.float32))
+    assert not env.unwrapped._sim.compiled
+
+
 def test_a_constant_action_is_the_constant_controller_and_the_observation_is_the_state():
     env = gymnasium.make("tsfnn/Suspension-v0", experiment=PAPER, overrides=SHORT)
     _, infos, observations, _, _ = _episode(env, 0.25)  # 0.25 x 3000 N = 750 N, exact in float32

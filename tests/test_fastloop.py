@@ -7,12 +7,16 @@ message. Skipped where numba is not installed (the Python loop then is the only 
 
 from __future__ import annotations
 
+import importlib.util
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from tsfnn import sim as sim_mod
 from tsfnn.config import PlantConfig, experiment_from_mapping
 from tsfnn.controllers import build_controller
+from tsfnn.controllers import hinf as hinf_mod
 from tsfnn.controllers import tsfnn as tsfnn_mod
 
 pytest.importorskip("numba")
@@ -207,8 +211,9 @@ def test_the_environment_switch_turns_numba_off():
 
 # --------------------------------------------------------------------------------------------- the linear law (hinf)
 
-hinf_mod = pytest.importorskip("tsfnn.controllers.hinf")
-pytest.importorskip("slycot")
+needs_robust = pytest.mark.skipif(
+    not all(importlib.util.find_spec(m) for m in ("control", "slycot")), reason="hinf needs the robust extra"
+)
 
 ISO_C = {"type": "iso8608", "road_class": "C", "speed": 20.0, "seed": 3}
 
@@ -222,6 +227,7 @@ ISO_C = {"type": "iso8608", "road_class": "C", "speed": 20.0, "seed": 3}
     ],
     ids=["healthy", "x50-fault", "state-limit"],
 )
+@needs_robust
 def test_hinf_runs_the_compiled_loop_bit_for_bit_the_python_loop(monkeypatch, spy, sections, diverges):
     """On ISO 8608 class C, healthy, with the paper's x50 fault, and diverging (the x20000 tire under Euler): every
     row identical, the same divergence, and the same controller state afterwards."""
@@ -234,6 +240,7 @@ def test_hinf_runs_the_compiled_loop_bit_for_bit_the_python_loop(monkeypatch, sp
     assert ca.xk.tobytes() == cb.xk.tobytes() and np.abs(ca.xk).max() > 0.0
 
 
+@needs_robust
 def test_the_compiled_linear_step_is_the_numpy_law_to_rounding(monkeypatch):
     """Step by step against HinfController.compute_numpy (the reference: numpy's BLAS product), then whole runs."""
     plant = PlantConfig()
@@ -264,23 +271,36 @@ def test_the_compiled_linear_step_is_the_numpy_law_to_rounding(monkeypatch):
     assert np.abs(a["u"]).max() > 100.0
 
 
+@needs_robust
 def test_a_fresh_process_loads_every_kind_of_the_loop_from_the_disk_cache():
-    """After this process has compiled the loop for the T-S FNN's and the linear kernel (and so written numba's disk
-    cache), a new process runs both without compiling anything: every call of the loop a cache hit."""
+    """After this process has compiled the loop for each kind (the T-S FNN's kernel, the linear law, the
+    environment's held force) and so written numba's disk cache, a new process runs them all without compiling
+    anything: every first call of the loop, the linear step and the environment's reward terms a cache hit."""
     import subprocess
     import sys
 
+    gymnasium = pytest.importorskip("gymnasium")
+    import tsfnn.envs  # noqa: F401
+
+    root = Path(__file__).resolve().parents[1]
+    paper = str(root / "experiments" / "paper.toml")
     code = (
+        "import gymnasium, tsfnn.envs\n"
         "from tsfnn.config import experiment_from_mapping; from tsfnn.sim import Simulation; from tsfnn import _numba\n"
         "for t in ('tsfnn', 'hinf'):\n"
         "    s = Simulation(experiment_from_mapping({'controller': {'type': t}, 'sim': {'duration': 0.01}}))\n"
         "    assert s.compiled, t\n"
-        "st = _numba._closed_loop.stats\n"
-        "print(len(st.cache_hits), len(st.cache_misses), len(_numba.linear_step.stats.cache_misses))\n"
+        f"env = gymnasium.make('tsfnn/Suspension-v0', experiment={paper!r}, overrides={{'sim.duration': 0.01}})\n"
+        "env.reset(); env.step(env.action_space.sample()); assert env.unwrapped._sim.compiled\n"
+        "st = [f.stats for f in (_numba._closed_loop, _numba.linear_step, _numba.reward_terms)]\n"
+        "print(len(st[0].cache_hits), *(len(s.cache_misses) for s in st))\n"
     )
     for t in ("tsfnn", "hinf"):  # compiled here first, if the cache was cold
         assert sim_mod.Simulation(_cfg(controller={"type": t})).compiled
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    env = gymnasium.make("tsfnn/Suspension-v0", experiment=paper, overrides={"sim.duration": 0.01})
+    env.reset()
+    assert env.unwrapped._sim.compiled
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=root)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["2", "0", "0"], out.stdout
+    assert out.stdout.split() == ["3", "0", "0", "0"], out.stdout
     assert "compiling" not in out.stderr

@@ -1,13 +1,14 @@
 """All numba code of tsfnn: the controllers' kernels and the ideal closed loop compiled around them.
 
-Private. Imported only when a controller with a kernel is built with numba installed (the T-S FNN grid, ``hinf``;
-``tsfnn._speed.NUMBA``) and by the loop that runs it (``tsfnn.sim``); MuJoCo is not imported here at import time
-(the loop binds ``mj_step`` on first use, :func:`closed_loop`). numba is optional (the ``speed`` extra);
-``TSFNN_NUMBA=0`` turns it off (the numpy paths run; the tests compare the two).
+Private. Imported only when a controller with a kernel is built with numba installed (the T-S FNN grid, ``hinf``,
+the Gymnasium environment's agent; ``tsfnn._speed.NUMBA``) and by the loop that runs it (``tsfnn.sim``); MuJoCo is
+not imported here at import time (the loop binds ``mj_step`` on first use, :func:`closed_loop`). numba is optional
+(the ``speed`` extra); ``TSFNN_NUMBA=0`` turns it off (the numpy paths run; the tests compare the two).
 
 Kernels, each a namedtuple of arrays that a controller binds to its ``compute`` and offers to the loop
 (``compiled_kernel()``): :class:`Kernel` (the T-S FNN grid, :func:`grid_step`), :class:`Linear` (a discrete linear
-state-space law on measurements of the state, :func:`linear_step`; ``hinf``). The loop has one body;
+state-space law on measurements of the state, :func:`linear_step`; ``hinf``), :class:`Held` (a force written from
+outside between chunks: the Gymnasium environment's action). The loop has one body;
 :func:`control_step` is its one call of the controller, and numba picks the kind's step by the kernel's type, so
 the loop is compiled (and cached) once per kind.
 
@@ -382,12 +383,23 @@ def linear_step(A, B, C, D, My, Md, xc, xn, xp, st, sig, t, x, u_prev):
     return u
 
 
+# --------------------------------------------------------------------------------------------- a held force
+
+#: A force held from outside (the Gymnasium environment's action): force (1,) in N, written between chunks; sig (0,).
+Held = namedtuple("Held", "force sig")
+
+
+def held_kernel(force) -> Held:
+    """The :class:`Held` kernel of ``force``, a (1,) float64 array (N) that its owner writes."""
+    return Held(force, np.zeros(0))
+
+
 # --------------------------------------------------------------------------------------------- one step, any kind
 
 
 def control_step(kern, t, x, u_prev):
     """The command (N, before saturation) of one control period of ``kern``, any kind: :class:`Kernel` (the T-S
-    FNN's :func:`grid_step`), :class:`Linear` (:func:`linear_step`). Compiled code only:
+    FNN's :func:`grid_step`), :class:`Linear` (:func:`linear_step`), :class:`Held` (its force). Compiled code only:
     the loop's one body calls it, and numba picks the kind's step by the kernel's type (the loop is compiled, and
     cached, once per kind)."""
     raise TypeError("control_step is called from compiled code only")
@@ -409,6 +421,12 @@ def _control_step(kern, t, x, u_prev):
             return linear_step(k.A, k.B, k.C, k.D, k.My, k.Md, k.xc, k.xn, k.xp, k.st, k.sig, t, x, u_prev)
 
         return linear
+    if kind is Held:
+
+        def held(kern, t, x, u_prev):
+            return kern.force[0]
+
+        return held
     return None
 
 
@@ -430,7 +448,8 @@ _mj_step = numba.types.ExternalFunction("mj_step", numba.types.void(numba.types.
 
 @numba.njit(cache=True)
 def _closed_loop(mj, kern, logs, k0, k1, x, state):
-    """Rows k0 .. k1 - 1; ``state`` = (u_prev, u, u_cmd), carried between calls; returns (first row not done, code)."""
+    """Rows k0 .. k1 - 1; ``state`` = (u_prev, u, u_cmd), carried between calls, then the plant's state x at the row
+    reached (4, what ``plant.state()`` reads after the call); returns (first row not done, code)."""
     qpos, qvel, ctrl, sensordata = mj.qpos, mj.qvel, mj.ctrl, mj.sensordata
     ia, iav, iu, iuv, ir, irv, acc_z = mj.ia, mj.iav, mj.iu, mj.iuv, mj.ir, mj.irv, mj.acc_z
     t, z_r, dz_r, x_log, ddz_s = logs.t, logs.z_r, logs.dz_r, logs.x_log, logs.ddz_s
@@ -482,6 +501,7 @@ def _closed_loop(mj, kern, logs, k0, k1, x, state):
         ddz_s[k] = sensordata[acc_z]
         k += 1
     state[0], state[1], state[2] = u_prev, u, u_cmd
+    state[3], state[4], state[5], state[6] = qpos[ia], qvel[iav], qpos[iu], qvel[iuv]
     return k, code
 
 
@@ -531,6 +551,14 @@ def closed_loop():
     return _closed_loop if _BINDING.ok else None
 
 
+def entry_point(dispatcher, *args):
+    """The compiled code of ``dispatcher`` for the types of ``args`` (compiled or loaded already), called without
+    numba's type dispatch: for a caller that passes the same arrays again and again (the loop's chunks), whose
+    typing of a dozen arrays costs more than a short chunk itself. The dispatcher when there is none."""
+    cres = dispatcher.overloads.get(tuple(numba.typeof(a) for a in args))
+    return dispatcher if cres is None else cres.entry_point
+
+
 def loop_unavailable() -> str:
     """Why :func:`closed_loop` is None ("" when it is not)."""
     if not _BINDING.tried:
@@ -559,6 +587,28 @@ def mj_view(model, data, ia, iav, iu, iuv, ir, irv, acc_z) -> MjView:
         irv,
         acc_z,
     )
+
+
+@numba.njit(cache=True, nogil=True)
+def reward_terms(x_log, acc, u_log, z_r, dz_r, k0, k1, coef, gs, out):
+    """The Gymnasium environment's reward terms over rows k0 .. k1 - 1 (k1 > k0) of the ideal loop's logs, as
+    ``tsfnn.envs.suspension.SuspensionEnv._terms`` computes them (the same sums in the same order): mean ddz_s^2,
+    mean (z_s - z_u)^2, mean ((F_z - static) / static)^2 with F_z of eq. (2) and the coefficients ``coef`` (the
+    plant's coefficient_vector, in force at every one of these rows), mean u; into ``out`` (4,). gs = [g, static]."""
+    g, static = gs[0], gs[1]
+    K_t, C_t = coef[2], coef[3]
+    comfort = travel = tire = u = 0.0
+    for k in range(k0, k1):
+        z_s, z_u = x_log[k, 0], x_log[k, 2]
+        ddz_s = acc[k] - g
+        F_z = static - K_t * (z_u - z_r[k]) - C_t * (x_log[k, 3] - dz_r[k])
+        dl = (F_z - static) / static
+        comfort += ddz_s * ddz_s
+        travel += (z_s - z_u) * (z_s - z_u)
+        tire += dl * dl
+        u += u_log[k]
+    m = k1 - k0
+    out[0], out[1], out[2], out[3] = comfort / m, travel / m, tire / m, u / m
 
 
 # --------------------------------------------------------------------------------------------- first use

@@ -52,6 +52,7 @@ from typing import Any, Mapping
 import gymnasium as gym
 import numpy as np
 
+from .._speed import NUMBA
 from ..api import load_experiment
 from ..config import ConfigError, ExperimentConfig
 from ..sim import Simulation
@@ -69,14 +70,24 @@ DEFAULT_REWARD = {
 
 
 class Agent:
-    """The controller of an episode: the action of the current step as a force (N). A run folder of an episode
-    names it as its controller (``tsfnn.envs.suspension:Agent``)."""
+    """The controller of an episode: the action of the current step as a force (N), ``held[0]``, which the
+    environment writes before each step. With numba its kernel (``compiled_kernel()``, a :class:`tsfnn._numba.Held`
+    of the same array) lets the ideal loop run compiled whole around it (tsfnn.sim), bit for bit the Python loop's
+    rows. A run folder of an episode names it as its controller (``tsfnn.envs.suspension:Agent``)."""
 
     def __init__(self):
-        self.force = 0.0
+        self.held = np.zeros(1)  # N
+        self._kernel = None
+        if NUMBA.enabled:
+            from .. import _numba
+
+            self._kernel = _numba.held_kernel(self.held)
 
     def compute(self, t, x, u_prev):
-        return self.force
+        return self.held.item(0)
+
+    def compiled_kernel(self):
+        return self._kernel
 
 
 class SuspensionEnv(gym.Env):
@@ -130,6 +141,7 @@ class SuspensionEnv(gym.Env):
         self._run_config = self.config
         self._sim: Simulation | None = None
         self._agent = Agent()
+        self._held = self._agent.held
 
     # ------------------------------------------------------------------------------------------ gymnasium
 
@@ -142,20 +154,30 @@ class SuspensionEnv(gym.Env):
                 road = dataclasses.replace(road, seed=int(seed))
             config = dataclasses.replace(config, sim=dataclasses.replace(config.sim, seed=int(seed)), road=road)
         self._run_config = config
-        self._agent.force = 0.0
+        self._held[0] = 0.0
         self._sim = sim = Simulation(config, controller=self._agent)
         logs = sim.logs
         F_z = logs.F_z.item if logs.F_z is not None else None
         self._items = logs.x.item, logs.acc.item, logs.u.item, F_z, sim.z_r.item, sim.dz_r.item
         self._changes = sim.coefficient_changes  # the live list: a fault appends to it
         self._static, self._g = sim.plant.config.static_tire_load_N, sim.plant.config.g  # the car driven
+        self._fast_terms = None
+        if sim.compiled:  # the ideal loop compiled: its logs' terms in one compiled call (tsfnn._numba.reward_terms)
+            from .. import _numba
+
+            self._gs, self._out = np.array([self._g, self._static]), np.zeros(4)
+            arrays = (logs.x, logs.acc, logs.u, sim.z_r, sim.dz_r)
+            args = (*arrays, 0, 1, self._changes[-1][1], self._gs, self._out)
+            with _numba.compiling(_numba.reward_terms, *args):
+                _numba.reward_terms(*args)  # row 0, not simulated yet: compiled (or loaded), the result unused
+            self._fast_terms, self._arrays = _numba.entry_point(_numba.reward_terms, *args), arrays
         return self._observation(0), {"t": 0.0}
 
     def step(self, action):
         sim = self._sim
         if sim is None:
             raise RuntimeError("call reset() before step()")
-        self._agent.force = float(action[0]) * self._u_max
+        self._held[0] = float(action[0]) * self._u_max
         k0 = sim.k
         k1 = sim.run_chunk(k0, k0 + self._every)
         comfort, travel, tire, u = self._terms(k0, k1)
@@ -193,13 +215,18 @@ class SuspensionEnv(gym.Env):
         """The reward's terms over rows k0 .. k1 - 1 before scaling: mean ddz_s^2 ((m/s^2)^2), mean (z_s - z_u)^2
         (m^2), mean ((F_z - static) / static)^2, and the mean applied force u (N), read from the run's logs as the
         loop fills them (``Simulation.logs``: the trajectory's columns without building it), row by row in Python
-        floats (a period is a few rows: numpy's cost per call would be several times the arithmetic). No rows (a
-        divergence at the period's first row): all 0."""
+        floats (a period is a few rows: numpy's cost per call would be several times the arithmetic), or, when the
+        loop runs compiled and no fault falls inside the period, by :func:`tsfnn._numba.reward_terms`, the same sums
+        in the same order in one call. No rows (a divergence at the period's first row): all 0."""
         if k1 <= k0:
             return 0.0, 0.0, 0.0, 0.0
         g, static, changes = self._g, self._static, self._changes
-        x, acc, u_log, F_z_log, z_r, dz_r = self._items  # the columns' item(): one Python float each
         since, coef = changes[-1]  # the tire coefficients in force from row `since` on
+        if self._fast_terms is not None and since <= k0:  # the same sums, compiled
+            x_log, acc, u_log, z_r, dz_r = self._arrays
+            self._fast_terms(x_log, acc, u_log, z_r, dz_r, k0, k1, coef, self._gs, self._out)
+            return tuple(self._out.tolist())
+        x, acc, u_log, F_z_log, z_r, dz_r = self._items  # the columns' item(): one Python float each
         K_t, C_t = coef.item(2), coef.item(3)
         comfort = travel = tire = u = 0.0
         for k in range(k0, k1):
