@@ -22,15 +22,18 @@ The last line gives what the wrappers cost per step, in microseconds of CPU time
 stacks (``make``'s and ``make``'s with ``TimeLimit``) around an environment whose ``step`` does nothing, against one
 ``mj_step`` of the model.
 
-Measured on main at ca67e21 (2 cores shared with other work, load average 2.3-3.8; 20 s, 5 repeats), CPU time:
-``env.unwrapped`` 2.83x (2.73-2.89), ``gymnasium.make`` 2.85x (2.84-3.08), with ``TimeLimit`` 2.88x (2.81-2.90);
-wall time alike (2.86-2.92x). The issue's target, 2.5x, is not met. The wrappers cost 0.6 us per step (``TimeLimit``
-0.4 us more) against 14 us of one ``mj_step``. Where the rest goes (removing one part at a time; a step is one
-control period, two physics steps in the paper's experiment): the loop's own Python about 0.4x (a whole
-``simulate`` of the constant controller is 1.4x), cutting the run into one chunk per step about 0.6x (the loop's
-set-up and its list-to-array writes of a block, paid every two rows), the reward terms about 0.25x, the
-observation about 0.15x. Before the loop became one for n actuators (issue 17) a chunk cost about 0.35x and the
-environment measured 2.4x (load 7).
+Measured with the held action in the compiled loop (2 cores shared with other work, load average 4.3; 20 s, 5
+repeats), CPU time: ``env.unwrapped`` 1.70x (1.44-2.02), ``gymnasium.make`` 1.65x (1.46-2.24), with ``TimeLimit``
+1.67x (1.62-1.73); wall time 1.43-1.74x. The issue's target, 2.5x, is met (on main before: 2.83x, 2.85x, 2.88x at
+load 2.3-3.8). The wrappers cost 0.3-0.7 us per step (``TimeLimit`` 0.4 us more). Where the time goes, adding one
+part at a time (a step is one control period, two physics steps in the paper's experiment; load 3.3-4.3, medians of
+3): the rows in the compiled loop run whole 0.82-0.85x (the physics alone: ``mj_step`` from C without the Python
+bare loop's own overhead), cut into one chunk per step 1.18-1.23x (``run_chunk``'s Python and the call into the
+loop, through its entry point: numba's typing of its dozen arrays, skipped there, cost 0.5x), the reward terms
++0.12x (compiled, ``tsfnn._numba.reward_terms``; in Python 0.25x), the observation +0.2x (left by the loop in its
+state, copied and checked against the box), the step's own Python (the action, the reward, ``info``) +0.1x.
+Without numba, or with ``[sensors]``, a non-ideal actuator, the contact tire or bump stops, the episode runs the
+Python loop, as before (2.8x on a quieter machine).
 """
 
 import argparse

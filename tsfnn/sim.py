@@ -717,6 +717,7 @@ class _CompiledChunks:
         )
         self.x = np.empty(4)
         self.state = np.zeros(7)  # u_prev, u, u_cmd, carried between chunks; the plant's x at the row reached
+        self.x_reached = self.state[3:]
         # compile (or load) the loop for this kernel's kind now, with an empty chunk: not counted as simulation time
         with _numba.compiling(run, self.mj, kern, self.logs, 0, 0, self.x, self.state):
             run(self.mj, kern, self.logs, 0, 0, self.x, self.state)
@@ -724,7 +725,7 @@ class _CompiledChunks:
         self.run_rows = _numba.entry_point(run, self.mj, kern, self.logs, 0, 0, self.x, self.state)
 
     def observation(self, k: int) -> np.ndarray:
-        return self.state[3:7].copy()  # plant.state() at row k, the row reached, as the loop left it
+        return self.x_reached.copy()  # plant.state() at row k, the row reached, as the loop left it
 
     def run(self, k0: int, k1: int) -> tuple[int, Divergence | None]:
         k, code = self.run_rows(self.mj, self.kern, self.logs, k0, k1, self.x, self.state)

@@ -2,7 +2,10 @@
 
 The environment runs the very loop of :func:`tsfnn.simulate` (``tsfnn.sim``: faults, road, the non-ideal actuator,
 sensors, tire and bump stops of the experiment) with a controller whose force is the agent's action, one control
-period (``sim.control_period``: :class:`tsfnn.sim.Simulation` stepped ``every`` rows) per ``step``. A zero action
+period (``sim.control_period``: :class:`tsfnn.sim.Simulation` stepped ``every`` rows) per ``step``. With numba and
+an ideal plant the rows run in the compiled loop around the held action (:class:`Agent`), as ``simulate`` runs
+the T-S FNN: a 20 s episode costs about 1.7x the bare ``mj_step`` loop (benchmarks/gym_env.py), else the Python
+loop, about 2.8x. A zero action
 gives the passive run of the same experiment bit for bit, and ``env.unwrapped.trajectory()`` the same
 :class:`tsfnn.Trajectory` that ``simulate`` returns, so metrics, figures, run folders and recordings work on an
 episode (``tsfnn.write_run(env.unwrapped.trajectory(), DIR)``). It is the quarter car's: a half or full car
@@ -161,6 +164,7 @@ class SuspensionEnv(gym.Env):
         self._items = logs.x.item, logs.acc.item, logs.u.item, F_z, sim.z_r.item, sim.dz_r.item
         self._changes = sim.coefficient_changes  # the live list: a fault appends to it
         self._static, self._g = sim.plant.config.static_tire_load_N, sim.plant.config.g  # the car driven
+        self._observe = sim.observation
         self._fast_terms = None
         if sim.compiled:  # the ideal loop compiled: its logs' terms in one compiled call (tsfnn._numba.reward_terms)
             from .. import _numba
@@ -199,12 +203,12 @@ class SuspensionEnv(gym.Env):
         row k: the divergence is recorded now (a row's state check comes before its physics: no row is simulated),
         so the step that reached that state is the one that terminates, and its observation is clipped to the box
         (NaN as 0; the state itself is in ``info["divergence"]`` and the trajectory)."""
-        sim = self._sim
-        obs = sim.observation()
+        obs = self._observe()
         o0, o1, o2, o3 = obs.tolist()
         h0, h1, h2, h3 = self._high
         if -h0 <= o0 <= h0 and -h1 <= o1 <= h1 and -h2 <= o2 <= h2 and -h3 <= o3 <= h3:  # False for NaN
             return obs
+        sim = self._sim
         if sim.divergence is None and k < self._n_rows:
             x = sim.plant.state()
             if not np.all(np.abs(x) <= self._lim):  # (not the sensors' noise alone: that is inside the margin)
