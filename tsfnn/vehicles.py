@@ -128,6 +128,7 @@ class _Vehicle:
         self.J_a = J_a
         #: (n_corners, n_chassis): the chassis point above corner c moves by sum_j corner_levers[c, j] q_j
         self.corner_levers = J_a[:, :n_ch].copy()
+        self._lever_rows = self.corner_levers.tolist()
         self.J_s = np.where(np.arange(n) < n_ch, J_a, 0.0)
         self.J_u = np.zeros((n_c, n))
         self.J_u[:, n_ch:] = np.eye(n_c)
@@ -272,14 +273,18 @@ class _Vehicle:
 
     def corner_states(self, x: np.ndarray) -> np.ndarray:
         """Each corner's [z_s_c, dz_s_c, z_u_c, dz_u_c] from x, (n_corners, 4): z_s_c = z - x_c theta + y_c phi,
-        summed term by term in this order (the compiled loop's ``tsfnn._numba.corner_states`` sums the same)."""
-        x = np.asarray(x, dtype=float)
-        n, n_ch, lever = self.n_dof, len(self.chassis_names), self.corner_levers
-        zs, dzs = lever[:, 0] * x[0], lever[:, 0] * x[n]
-        for j in range(1, n_ch):
-            zs = zs + lever[:, j] * x[j]
-            dzs = dzs + lever[:, j] * x[n + j]
-        return np.column_stack([zs, dzs, x[n_ch:n], x[n + n_ch :]])
+        summed term by term in this order (the compiled loop's ``tsfnn._numba.corner_states`` sums the same; in
+        Python floats, which round as float64 does: a few numpy calls would cost more than the sums)."""
+        x = np.asarray(x, dtype=float).tolist()
+        n, n_ch = self.n_dof, len(self.chassis_names)
+        q, dq = x[:n_ch], x[n : n + n_ch]
+        rows = []
+        for c, lever in enumerate(self._lever_rows):
+            zs, dzs = lever[0] * q[0], lever[0] * dq[0]
+            for j in range(1, n_ch):
+                zs, dzs = zs + lever[j] * q[j], dzs + lever[j] * dq[j]
+            rows.append((zs, dzs, x[n_ch + c], x[n + n_ch + c]))
+        return np.array(rows)
 
     def corner_plants(self) -> tuple[PlantConfig, ...]:
         """Each corner's nominal quarter car: the sprung mass its static load carries (F_a_c / g), its wheel and
