@@ -9,12 +9,14 @@ that both see the same machine load; the best of each is kept and their ratio pr
 time (``time.process_time``: the machine is shared) and wall time. The bare loop writes the road joints of every
 wheel (the rows the run writes) and calls ``mj_step``, nothing else, on the same model. The load average is printed.
 
-Measured on branch vehicle (the compiled loop runs the per-corner T-S FNN: tsfnn._numba's Corners kernel, four
-3125-rule kernels and mj_step in one compiled loop), one BLAS thread, a shared machine at load average 3.4,
-CPU-time ratio: full car per-corner T-S FNN 2.68x (was 4.23x in the Python loop), passive 2.59x (the Python loop;
-2.18x on a quieter machine before). Where the per-corner T-S FNN's time goes now: the four kernels (about 25 us
-each a control period, their four 250 KB models streamed through the cache) and mj_step (slower in the run than
-in the bare loop by about 15-50 %: the kernels evict its data), nothing of Python per row.
+Measured on branch vehicle 004accf (one BLAS thread; a shared 2-core machine, load average 3.1-3.7), CPU-time
+ratio, best of 3: full car per-corner T-S FNN 2.53x (four 3125-rule kernels and mj_step in the compiled loop,
+tsfnn._numba's Corners kind; it was 4.23x in the Python loop), passive 2.16x, skyhook 2.29x (the Python loop);
+half car per-corner T-S FNN 1.89x, passive 2.15x. The issue's 3x is met by all of them. Where the per-corner
+T-S FNN's time goes now: the four kernels, about as much as the physics (their four 250 KB models are streamed
+through the cache every control period), and mj_step itself, slower in the run than in the bare loop (the kernels
+evict its data); no Python per row. On this machine mj_step's own cost differs by up to 1.7x from one process (or
+MjData) to the next, which is why the bare loop is measured beside each run, alternately, and the best kept.
 """
 
 from __future__ import annotations
