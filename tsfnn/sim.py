@@ -17,8 +17,10 @@ The row stores x_k, z_r, dz_r, ddz_s, u_cmd, u, F_z of eq. (2) and the coefficie
 A half or full car (``[vehicle]``, :mod:`tsfnn.vehicles`) runs in the same loop through the plant's addresses: the
 road under each wheel (the front wheels at t, the rear ones (a + b) / speed later, on their tracks), the state
 [q, dq], one force per actuator (each corner's controller through ``PerCorner``, or a whole-vehicle design), the
-chassis accelerations; its rows are the columns of :func:`tsfnn.results.vehicle_columns`. The compiled loop below is
-the quarter car's only.
+chassis accelerations; its rows are the columns of :func:`tsfnn.results.vehicle_columns`. The compiled loop below
+runs it too when every corner's controller is a compiled kernel of one kind (``PerCorner.compiled_kernel``: the
+per-corner T-S FNN or hinf; tsfnn._numba's ``Corners``), the corners' states summed as the vehicle's
+``corner_states`` sums them.
 
 Events are handled outside the step loop: faults in ``run_chunk`` between inner chunks (a chunk ends at each fault
 row), progress between the chunks of ``run``. The inner loop (steps 2-4) has two implementations, chosen once per
@@ -503,6 +505,15 @@ class _PythonChunks:
         self.set_x = struct.Struct(f"{len(plant.state_adr)}d").pack_into  # x[:] = xs, without numpy's sequence path
         self.single = n_act == 1  # one actuator: forces are floats, as the quarter car's controllers give
         self.act = 0 if self.single else slice(0, n_act)
+        if not self.single:  # a vehicle: its roads written and its state and sensors read as runs of doubles
+            data, n = plant.data, len(plant.state_adr) // 2
+            if plant.state_adr != tuple(range(n)) + tuple(plant.model.nq + i for i in range(n)):
+                raise ValueError("a vehicle's state must be qpos[:n] ++ qvel[:n] (tsfnn.vehicles)")
+            self.buffers = [memoryview(a).cast("B") for a in (data.qpos, data.qvel, data.sensordata)]
+            self.road_at = (8 * self.road_q.start, 8 * self.road_v.start)  # byte offsets of the road joints
+            self.put_road = struct.Struct(f"{len(plant.corner_names)}d").pack_into
+            self.read_q = struct.Struct(f"{n}d").unpack_from  # the chassis' and wheels' q (or dq)
+            self.read_sensors = struct.Struct(f"{plant.model.nsensordata}d").unpack_from
         # MuJoCo's warning counter, bound once: building the view costs about as much as the rest of a short chunk
         self.badqacc = plant.data.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)]
         # the non-ideal plant (module docstring, 3', 3'', 4')
@@ -572,11 +583,12 @@ class _PythonChunks:
         names, n_act, acc_sel = plant.state_names, len(plant.input_names), plant.acceleration_sel
         t, every = sim.t, sim.every
         tl = t[k0:k1].tolist()
-        # this block's road, row k at k - k0: the quarter car's as Python floats, a vehicle's as rows (one per wheel)
-        z_r, dz_r = sim.z_r[k0:k1], sim.dz_r[k0:k1]
-        if single:
-            z_r, dz_r = z_r.tolist(), dz_r.tolist()
-        xs_log, acc_log = [], []  # this block's states and accelerations, written to the logs at its end
+        # this block's road, row k at k - k0: the quarter car's as Python floats, a vehicle's as lists (one per wheel)
+        z_r, dz_r = sim.z_r[k0:k1].tolist(), sim.dz_r[k0:k1].tolist()
+        if not single:  # a vehicle's rows (__init__): its road joints, qpos, qvel and sensordata as bytes
+            put_road, read_q, read_sensors = self.put_road, self.read_q, self.read_sensors
+            (bq, bv, bs), (rq, rv) = self.buffers, self.road_at
+        xs_log, acc_log = [], []  # this block's states and accelerations (a vehicle's sensordata), logged at its end
         control_rows, u_cmds, us = [], [], []  # its control rows and their commands and forces, held for a period
         u_cmd_log, u_log, sig_log = logs.u_cmd, logs.u, logs.sig
         u_max, lim = plant.config.u_max, sim.config.sim.divergence_limit
@@ -596,9 +608,14 @@ class _PythonChunks:
         divergence = None
         k = k0
         for k in range(k0, k1):
-            qpos[road_q] = z_r[k - k0]
-            qvel[road_v] = dz_r[k - k0]
-            xs = get_x(qpos.tolist() + qvel.tolist())  # Python floats: cheaper to compare and pass on than numpy's
+            if single:
+                qpos[road_q] = z_r[k - k0]
+                qvel[road_v] = dz_r[k - k0]
+                xs = get_x(qpos.tolist() + qvel.tolist())  # Python floats: cheaper to compare and pass on than numpy's
+            else:
+                put_road(bq, rq, *z_r[k - k0])
+                put_road(bv, rv, *dz_r[k - k0])
+                xs = read_q(bq) + read_q(bv)
             # |x| <= lim; a NaN fails it at the first place, and MuJoCo's own checks reset a non-finite state
             # (reported by tsfnn.diagnostics), so min and max are the whole test
             if not (nlim <= min(xs) and max(xs) <= lim):
@@ -645,7 +662,7 @@ class _PythonChunks:
                 ctrl[0] = slewed
             step(model, data)
             xs_log.append(xs)
-            acc_log.append(sensordata[acc_sel])
+            acc_log.append(sensordata[acc_sel] if single else read_sensors(bs))
             if not ideal:
                 u_log[k] = sensordata[frc_adr]  # the force applied at t_k (actuatorfrc: evaluated at the step's start)
                 if contact:
@@ -658,7 +675,7 @@ class _PythonChunks:
             k = k1
         if xs_log:  # the rows stepped: k0 .. k0 + len - 1
             logs.x[k0 : k0 + len(xs_log)] = xs_log
-            logs.acc[k0 : k0 + len(acc_log)] = acc_log
+            logs.acc[k0 : k0 + len(acc_log)] = acc_log if single else np.array(acc_log)[:, acc_sel]
         # each control row's command held over its period: one slice per control row in a short block (an
         # environment's chunk of a control period or two), else each row of the periods at once
         if len(control_rows) <= 64:
@@ -686,48 +703,47 @@ class _CompiledChunks:
     def offer(cls, sim: Simulation):
         kernel = getattr(sim.controller, "compiled_kernel", None)
         kern = kernel() if kernel is not None else None
-        if kern is None or len(sim.signal_names) != kern.sig.size:
+        if kern is None:
             return None
         from . import _numba  # loaded by the controller already
 
+        if type(kern) is tuple:  # PerCorner on a vehicle: one kernel per corner, all of one kind (a plain tuple)
+            kern = _numba.corners_kernel(kern, sim.plant.corner_levers)
+        if len(sim.signal_names) != kern.sig.size:
+            return None
         run = _numba.closed_loop()
         return None if run is None else cls(sim, run, kern, _numba)
 
     def __init__(self, sim: Simulation, run, kern, _numba):
         plant, logs, cfg = sim.plant, sim._logs, sim.config
         self.sim, self.run_rows, self.kern, self.codes = sim, run, kern, _numba
-        self.mj = _numba.mj_view(
-            plant.model,
-            plant.data,
-            plant.qpos_adr["chassis"],
-            plant.dof_adr["chassis"],
-            plant.qpos_adr["wheel"],
-            plant.dof_adr["wheel"],
-            plant.qpos_adr["road"],
-            plant.dof_adr["road"],
-            plant.accelerometer_adr,
-        )
+        self.mj = _numba.mj_view(plant.model, plant.data, plant.state_adr, plant.road_adr, plant.acceleration_sel)
+        rows = lambda a: a.reshape(len(a), -1)  # noqa: E731 (the quarter car's (n,) columns as (n, 1) views)
         self.logs = _numba.Logs(
             sim.t,
-            sim.z_r,
-            sim.dz_r,
+            rows(sim.z_r),
+            rows(sim.dz_r),
             logs.x,
-            logs.acc,
-            logs.u_cmd,
-            logs.u,
+            rows(logs.acc),
+            rows(logs.u_cmd),
+            rows(logs.u),
             logs.sig,
             sim.every,
-            float(cfg.plant.u_max),
+            float(plant.config.u_max),
             float(cfg.sim.divergence_limit),
         )
-        self.x = np.empty(4)
-        self.state = np.zeros(3)  # u_prev, u, u_cmd, carried between chunks
+        self.x = np.empty(len(plant.state_adr))
+        n_act, n_x = len(plant.input_names), len(plant.state_adr)
+        self.state = np.zeros(3 * n_act + n_x)  # u_prev, u, u_cmd per actuator, carried between chunks; the plant's x
+        self.x_reached = self.state[3 * n_act :]  # at the row reached
         # compile (or load) the loop for this kernel's kind now, with an empty chunk: not counted as simulation time
         with _numba.compiling(run, self.mj, kern, self.logs, 0, 0, self.x, self.state):
             run(self.mj, kern, self.logs, 0, 0, self.x, self.state)
+        # always these arrays: the call skips numba's typing of them (an environment's chunk is two rows)
+        self.run_rows = _numba.entry_point(run, self.mj, kern, self.logs, 0, 0, self.x, self.state)
 
     def observation(self, k: int) -> np.ndarray:
-        return self.sim.plant.state()
+        return self.x_reached.copy()  # plant.state() at row k, the row reached, as the loop left it
 
     def run(self, k0: int, k1: int) -> tuple[int, Divergence | None]:
         k, code = self.run_rows(self.mj, self.kern, self.logs, k0, k1, self.x, self.state)
@@ -735,7 +751,8 @@ class _CompiledChunks:
         if code == c.DONE:
             return k, None
         lim, t_k = self.sim.config.sim.divergence_limit, float(self.sim.t[k])
+        names = self.sim.plant.state_names
         if code == c.STATE_LIMIT:  # stopped before the control step: the state is in qpos, qvel
-            return k, Divergence(t_k, tuple(self.sim.plant.state().tolist()), _state_limit(lim))
+            return k, Divergence(t_k, tuple(self.sim.plant.state().tolist()), _state_limit(lim), state_names=names)
         reason = _NAN_COMMAND if code == c.NAN_COMMAND else _BAD_QACC
-        return k, Divergence(t_k, tuple(float(v) for v in self.x), reason)
+        return k, Divergence(t_k, tuple(float(v) for v in self.x), reason, state_names=names)
