@@ -352,7 +352,7 @@ def linear_step(A, B, C, D, My, Md, xc, xn, xp, st, sig, t, x, u_prev):
     """One control period of the :class:`Linear` law at x: y = My x + Md (x - x_prev) / T (the difference term 0 at
     the first call), u = C x_c + D y, then x_c <- A x_c + B y; writes y into sig; returns u. ``compute(t, x, u_prev)``
     with the kernel's arrays bound; t and u_prev are not used."""
-    n, m, nx = xc.size, sig.size, x.size
+    n, m, nx = xc.size, sig.size, xp.size
     started = st[1] != 0.0
     for i in range(m):
         a = 0.0

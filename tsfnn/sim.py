@@ -23,7 +23,7 @@ the quarter car's only.
 Events are handled outside the step loop: faults in ``run_chunk`` between inner chunks (a chunk ends at each fault
 row), progress between the chunks of ``run``. The inner loop (steps 2-4) has two implementations, chosen once per
 run: Python (:class:`_PythonChunks`), and, when the controller's ``compute`` is a compiled kernel (the T-S FNN's
-grid, ``hinf``'s linear law: ``compiled_kernel()``) and the plant is ideal,
+grid, ``hinf``'s linear law, the Gymnasium environment's held action: ``compiled_kernel()``) and the plant is ideal,
 the same loop compiled whole with MuJoCo's ``mj_step`` (:func:`tsfnn._numba.closed_loop`): the same steps in the same
 order on the same memory, bit for bit the Python rows (tests/test_fastloop.py); the T-S FNN's paper run about 1.5x
 the bare physics loop instead of 1.9x (benchmarks/closed_loop.py), hinf's about 1.0x instead of 1.85x.

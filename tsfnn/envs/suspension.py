@@ -5,11 +5,10 @@ sensors, tire and bump stops of the experiment) with a controller whose force is
 period (``sim.control_period``: :class:`tsfnn.sim.Simulation` stepped ``every`` rows) per ``step``. With numba and
 an ideal plant the rows run in the compiled loop around the held action (:class:`Agent`), as ``simulate`` runs
 the T-S FNN: a 20 s episode costs about 1.7x the bare ``mj_step`` loop (benchmarks/gym_env.py), else the Python
-loop, about 2.8x. A zero action
-gives the passive run of the same experiment bit for bit, and ``env.unwrapped.trajectory()`` the same
-:class:`tsfnn.Trajectory` that ``simulate`` returns, so metrics, figures, run folders and recordings work on an
-episode (``tsfnn.write_run(env.unwrapped.trajectory(), DIR)``). It is the quarter car's: a half or full car
-(``[vehicle] type``) is a ConfigError on ``vehicle.type``.
+loop, about 2.8x. A zero action gives the passive run of the same experiment bit for bit, and
+``env.unwrapped.trajectory()`` the same :class:`tsfnn.Trajectory` that ``simulate`` returns, so metrics, figures,
+run folders and recordings work on an episode (``tsfnn.write_run(env.unwrapped.trajectory(), DIR)``). It is the
+quarter car's: a half or full car (``[vehicle] type``) is a ConfigError on ``vehicle.type``.
 
 Observation (float64, shape (4,)): what a controller would see at the start of the next control period.
 
