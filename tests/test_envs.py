@@ -196,6 +196,28 @@ def test_the_reward_is_the_documented_sum_of_its_terms(more):
     np.testing.assert_allclose(u, np.mean(traj["u"][rows], axis=1), rtol=1e-12)
 
 
+def test_ending_an_episode_by_a_divergence_never_pays():
+    """On a rough road with a tight travel scale the zero-force car survives 0.5 s at a high cost per step, and full
+    force diverges at once (|dz_u| > 0.05 m/s): with the divergence penalty off, diverging would pay; with the
+    default it costs divergence_per_period for each of the 499 periods left, far below surviving."""
+    overrides = {**SHORT, "sim.divergence_limit": 0.05, "sim.initial_state": [0.0] * 4}
+    overrides["road"] = {"type": "iso8608", "road_class": "C", "speed": 2.0}
+    returns = {}
+    for off in (True, False):
+        reward = {"travel_scale_m": 1e-4, **({"divergence_per_period": 0.0} if off else {})}
+        env = gymnasium.make("tsfnn/Suspension-v0", experiment=PAPER, overrides=overrides, reward=reward)
+        for action in (0.0, 1.0):
+            steps, infos, _, terminated, _ = _episode(env, action)
+            assert (steps, terminated) == ((500, False) if action == 0.0 else (1, True))
+            returns[off, action] = sum(r for r, _ in infos)
+        reward_1, info_1 = infos[-1]
+        assert info_1["divergence_penalty"] == (0.0 if off else 499 * 1e4)
+        assert reward_1 == -(info_1["comfort"] + info_1["travel"] + info_1["tire_load"]) - info_1["divergence_penalty"]
+    assert returns[True, 1.0] > returns[True, 0.0]  # the loophole the penalty closes
+    assert returns[False, 1.0] < returns[False, 0.0] < -100.0
+    assert returns[False, 0.0] == returns[True, 0.0]  # a surviving episode is not charged
+
+
 def test_reset_seed_reseeds_the_road_and_the_sensor_noise():
     overrides = {**SHORT, "road": {"type": "iso8608", "road_class": "C"}, "sensors.noise_std": [1e-4, 1e-3, 1e-4, 1e-3]}
     env = gymnasium.make("tsfnn/Suspension-v0", experiment=PAPER, overrides=overrides)

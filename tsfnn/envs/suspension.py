@@ -37,6 +37,12 @@ each made dimensionless by its scale (``reward=`` of the constructor; defaults i
 
     reward = -(w_comfort comfort + w_travel travel + w_tire_load tire_load)
 
+The step that terminates (a divergence) pays besides ``divergence_per_period`` for every control period of the
+episode left unrun (``info["divergence_penalty"]``): without it an episode of penalties only would gain by ending
+early. The default, 1e4, is about 20 times the mean and as much as the largest per-step penalty of a zero-force
+episode on ISO 8608 class C at 20 m/s with the paper's x50 fault (540 and 1.07e4; on the paper scenario 21 and
+7.1e3), so a diverging episode's return stays below one that survives; 0 turns it off.
+
 ``info`` holds each term (``comfort``, ``travel``, ``tire_load``, before weighting), ``t`` (s, the time at the end
 of the step) and ``u_N`` (the force applied over the step, N). ``terminated`` is true when the run diverged (a state
 beyond ``sim.divergence_limit``, MuJoCo's instability warning; ``info["divergence"]`` says when and why);
@@ -68,6 +74,7 @@ DEFAULT_REWARD = {
     "w_tire_load": 1.0,
     "comfort_scale_mps2": 1.0,  # m/s^2
     "travel_scale_m": 0.05,  # m
+    "divergence_per_period": 1e4,  # 1, charged on the terminating step per control period left
 }
 
 
@@ -135,6 +142,8 @@ class SuspensionEnv(gym.Env):
         self._dt = self.config.sim.dt
         self._every = self.config.sim.control_every
         self._n_rows = self.config.sim.n_steps
+        self._n_periods = -(-self._n_rows // self._every)  # steps of a whole episode
+        self._w_divergence = weights["divergence_per_period"]
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         high = observation_high(self.config)
         self.observation_space = gym.spaces.Box(-high, high, dtype=np.float64)
@@ -188,10 +197,13 @@ class SuspensionEnv(gym.Env):
         travel /= self._travel2
         reward = -(self._w_comfort * comfort + self._w_travel * travel + self._w_tire * tire)
         info = {"t": k1 * self._dt, "u_N": u, "comfort": comfort, "travel": travel, "tire_load": tire}
-        obs = self._observation(k1)
+        obs = self._observation(k1)  # (may record the divergence the state has reached)
         terminated = sim.divergence is not None
         if terminated:
             info["divergence"] = sim.divergence.message()
+            left = self._n_periods - (k0 // self._every + 1)  # control periods of the episode not run
+            info["divergence_penalty"] = penalty = self._w_divergence * left
+            reward -= penalty
         truncated = not terminated and k1 >= self._n_rows
         return obs, reward, terminated, truncated, info
 
