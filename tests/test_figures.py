@@ -207,3 +207,97 @@ def test_figures_of_a_real_half_car_run():
     title = figures["fig4_body_displacement.png"].get_suptitle()
     assert "half car, skyhook per corner, fault at f: K_a x50 at 0.3 s" in title
     assert [t for t in _panel_titles(figures["fig6a_normal_force.png"])] == ["front (f), faulted at 0.3 s", "rear (r)"]
+
+
+def test_envelope_keeps_every_column_extreme_and_the_ends():
+    from tsfnn.figures import envelope
+
+    rng = np.random.default_rng(3)
+    n = 40_001  # a 20 s run at 0.5 ms on 841 pixel columns
+    t = np.arange(n) * 5e-4
+    column = np.floor(t / t[-1] * 840.999).astype(int)
+    y = np.sin(2 * np.pi * 1.7 * t) + 0.3 * rng.standard_normal(n)
+    y[12_345] = 9.0  # a one-row spike: the envelope keeps it, a stride would drop it
+    keep = envelope(column, y)
+    assert np.all(np.diff(keep) > 0) and 841 * 2 < keep.size <= 841 * 4
+    assert y[keep].max() == 9.0 and y[keep].min() == y.min()
+    assert keep[0] == 0 and keep[-1] == n - 1
+    kept = set(keep.tolist())
+    for c in range(841):  # every column keeps its first, last, lowest and highest row
+        rows = np.flatnonzero(column == c)
+        assert {rows[0], rows[-1], rows[np.argmin(y[rows])], rows[np.argmax(y[rows])]} <= kept
+    # Ties keep one row each, and a column of one row keeps it.
+    assert envelope(np.array([0, 0, 0, 1, 2, 2]), np.array([1.0, 1.0, 1.0, 5.0, 2.0, 2.0])).tolist() == [0, 2, 3, 4, 5]
+
+
+def test_envelope_draws_every_column_span_and_nothing_else():
+    """A dense line (48 rows a pixel column) drawn from its envelope on the axes' pixel columns inks, in every
+    column, the rows between the column's lowest and highest value, and nothing that the line drawn whole does
+    not ink (within a pixel)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from scipy.ndimage import binary_dilation
+
+    from tsfnn.figures import envelope
+
+    rng = np.random.default_rng(5)
+    t = np.arange(40_000) * 5e-4
+    y = np.cumsum(rng.standard_normal(t.size)) * 1e-3 + 0.02 * np.sin(2 * np.pi * 11.0 * t)
+
+    def ink(x, v):
+        fig = Figure(figsize=(9.0, 5.2), dpi=110)
+        FigureCanvasAgg(fig)
+        ax = fig.add_axes((0.1, 0.1, 0.85, 0.85))
+        ax.plot(x, v, color="k", lw=1.0)
+        ax.set_xlim(t[0], t[-1])
+        ax.set_ylim(y.min(), y.max())
+        ax.set_axis_off()
+        fig.canvas.draw()
+        return ax, np.asarray(fig.canvas.buffer_rgba())[:, :, 0] < 128  # the dark pixels, row 0 at the top
+
+    ax, whole = ink(t, y)
+    px = ax.transData.transform(np.column_stack([t, y]))
+    column = np.floor(px[:, 0]).astype(int)
+    keep = envelope(column, y)
+    assert keep.size < t.size / 10
+    env = ink(t[keep], y[keep])[1]
+    height = whole.shape[0]
+    cols = np.unique(column)[1:-1]
+    top, bottom = np.full(whole.shape[1], np.inf), np.full(whole.shape[1], -np.inf)
+    np.minimum.at(top, column, height - px[:, 1])
+    np.maximum.at(bottom, column, height - px[:, 1])
+    rows = np.arange(height)[:, None]
+    inked_top = np.where(env, rows, 10**6).min(axis=0)
+    inked_bottom = np.where(env, rows, -1).max(axis=0)
+    assert np.all(inked_top[cols] <= np.ceil(top[cols]) + 1) and np.all(
+        inked_bottom[cols] >= np.floor(bottom[cols]) - 1
+    )
+    assert not np.any(env & ~binary_dilation(whole))
+
+
+def test_saved_vehicle_figures_draw_envelopes_that_keep_each_line_peak(tmp_path):
+    """A real full-car run longer than the figure is wide: each saved panel's lines hold fewer rows than the run,
+    and the same peaks exactly."""
+    from tsfnn.figures import _save, vehicle_figures
+
+    cfg = experiment_from_mapping(
+        {
+            "vehicle": {"type": "full_car"},
+            "sim": {"duration": 4.0, "dt": 0.0005, "initial_state": [0.02] + [0.0] * 13},
+            "controller": {"type": "passive"},
+            "road": {"type": "bump", "start": 1.0, "height": 0.03, "track": "left"},
+            "faults": [{"time": 1.05, "K_a_factor": 50.0, "K_t_factor": 50.0, "corner": "fl"}],
+        }
+    )
+    traj = simulate(cfg)
+    n = len(traj)
+    fig = dict(vehicle_figures(traj, cfg))["fig6a_normal_force.png"]
+    panels = [ax for ax in fig.axes if ax.get_title()]
+    assert len(panels) == 4
+    before = {ax.get_title(): ax.lines[0].get_ydata().copy() for ax in panels}
+    _save(fig, tmp_path / "fig6a.png")
+    _check_png(tmp_path / "fig6a.png")
+    for ax in panels:
+        drawn, whole = ax.lines[0].get_ydata(), before[ax.get_title()]
+        assert whole.size == n and drawn.size < n / 2
+        assert (drawn.max(), drawn.min(), drawn[0], drawn[-1]) == (whole.max(), whole.min(), whole[0], whole[-1])

@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from matplotlib import image as mpl_image
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -50,6 +51,7 @@ __all__ = [
     "vehicle_of",
     "static_tire_load",
     "zoom_window",
+    "envelope",
 ]
 
 _DPI = 110
@@ -116,9 +118,63 @@ def _new_figure(width: float = 9.0, height: float = 5.2) -> Figure:
     return fig
 
 
+def envelope(column: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The rows of a line that its drawing needs: the M4 aggregation (Jugel et al., "M4: A Visualization-Oriented
+    Time Series Data Aggregation", VLDB 2014). ``column`` is each row's pixel column (integers, in the order of the
+    rows, non-decreasing); each column keeps its first, last, lowest and highest row. Drawn in order, these rows
+    cover in every column the same span as all the rows (the segments between columns are the line's own), so the
+    line's peaks are kept exactly. Returns the indices of the rows kept, ascending."""
+    column, y = np.asarray(column), np.asarray(y)
+    n = y.size
+    starts = np.flatnonzero(np.diff(column, prepend=column[:1] - 1))
+    counts = np.diff(np.append(starts, n))
+    bucket = np.repeat(np.arange(starts.size), counts)
+
+    def first(mask):  # the first row of each column where mask holds (every column has one)
+        rows = np.flatnonzero(mask)
+        return rows[np.unique(bucket[rows], return_index=True)[1]]
+
+    lowest = first(y == np.repeat(np.minimum.reduceat(y, starts), counts))
+    highest = first(y == np.repeat(np.maximum.reduceat(y, starts), counts))
+    return np.unique(np.concatenate([starts, starts + counts - 1, lowest, highest]))
+
+
+def _draw_envelopes(fig: Figure) -> None:
+    """Replace the data of each line of ``fig`` that has more than 4 rows a pixel column by its :func:`envelope`
+    on the columns of its axes (after the layout: the positions are final). A line whose x goes back or whose
+    data is not finite everywhere (a NaN gap must stay where it is) is drawn whole. Called at saving, once
+    everything that reads the lines' data (limits, the emptiest corner) has read all of it."""
+    axes = list(fig.axes)
+    while axes:
+        ax = axes.pop()
+        axes.extend(ax.child_axes)
+        for line in ax.get_lines():
+            x, y = np.asarray(line.get_xdata(orig=True)), np.asarray(line.get_ydata(orig=True))
+            if x.ndim != 1 or x.size != y.size or x.size < 8 or not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+                continue
+            px = ax.get_xaxis_transform().transform(np.column_stack([x, np.zeros_like(x)]))[:, 0]
+            column = np.floor(px).astype(np.int64)
+            if np.any(np.diff(column) < 0) or x.size <= 4 * (column[-1] - column[0] + 1):
+                continue
+            keep = envelope(column, y)
+            line.set_data(x[keep], y[keep])
+
+
 def _save(fig: Figure, path: Path) -> Path:
+    """Lay ``fig`` out (its constrained layout, once), draw it once on its Agg canvas and write the PNG.
+
+    ``Figure.savefig`` with a layout engine draws the figure twice (a layout pass, then the drawing); the canvas's
+    buffer written with ``matplotlib.image.imsave``, as ``FigureCanvasAgg.print_png`` does, is the same file from
+    one draw. Between the layout and the drawing, long lines are cut to their envelopes on the pixel columns of
+    their axes (:func:`_draw_envelopes`)."""
+    engine = fig.get_layout_engine()
+    if engine is not None:
+        engine.execute(fig)
+        fig.set_layout_engine("none")
+    _draw_envelopes(fig)
+    fig.canvas.draw()
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=_DPI)
+        mpl_image.imsave(tmp, fig.canvas.buffer_rgba(), format="png", origin="upper", dpi=fig.dpi)
     return path
 
 
