@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.signal import sosfilt, sosfreqz
 
-from tsfnn.config import experiment_from_mapping
+from tsfnn.config import CORNERS, experiment_from_mapping
 from tsfnn.metrics import (
     ROTATION_FACTORS,
     compute_metrics,
@@ -594,3 +594,63 @@ def test_a_symmetric_road_does_not_roll_the_full_car():
     for name in ("ddz_wk_rms_mps2", "ddtheta_we_rms_radps2"):
         assert h[name] == pytest.approx(m[name], rel=1e-4), name
     assert h["travel_rms_m_f"] == pytest.approx(m["travel_rms_m_fl"], rel=1e-4)
+
+
+# --------------------------------------------------------------------------------------------- after a fault
+
+
+def _faulted_car_run(kind: str, faults: list[dict], duration: float = 2.0):
+    """A passive car from a 2 cm heave, a 3 cm bump under the left track at 0.5 s, the given faults."""
+    from tsfnn.sim import simulate
+
+    n_state = 14 if kind == "full_car" else 8
+    cfg = experiment_from_mapping(
+        {
+            "vehicle": {"type": kind},
+            "sim": {"duration": duration, "initial_state": [0.02] + [0.0] * (n_state - 1)},
+            "controller": {"type": "passive"},
+            "road": {"type": "bump", "height": 0.03, "length": 0.3, "start": 0.5, "speed": 20.0, "track": "left"},
+            "faults": faults,
+        }
+    )
+    return cfg, simulate(cfg)
+
+
+@pytest.mark.parametrize(("kind", "corner"), [("full_car", "fl"), ("half_car", "f")])
+def test_per_corner_metrics_after_the_first_fault(kind, corner):
+    """The 2 cm heave at rest sets every corner's whole-run travel peak, before the bump (0.5 s) and the faulted
+    corner's springs x50 at 1 s: that corner's travel after the fault is a fraction of its whole-run peak, and its
+    tire load swings more after the fault than over the whole run (a healthy corner's settles). The windowed
+    metrics are those of the rows from the first fault's time on (a second fault does not move the window), every
+    corner."""
+    fault = {"time": 1.0, "K_a_factor": 50.0, "K_t_factor": 50.0, "corner": corner}
+    cfg, traj = _faulted_car_run(kind, [fault, {**fault, "time": 1.5, "K_a_factor": 2.0, "K_t_factor": 1.0}])
+    m = compute_metrics(traj, cfg)
+    json.dumps(m, allow_nan=False)
+    c = traj.columns
+    k_f = int(round(1.0 / cfg.sim.dt))  # the first fault's row, t = 1 s exactly (the window opens at the first fault)
+    assert c["t"][k_f] == pytest.approx(1.0, abs=1e-12) and c["t"][k_f - 1] < 1.0
+    static = static_tire_loads_N(cfg.vehicle, kind)
+    for k in CORNERS[kind]:
+        travel = (c[f"z_s_{k}"] - c[f"z_u_{k}"])[k_f:]
+        dev = c[f"F_z_{k}"][k_f:] - static[k]
+        assert m[f"travel_after_fault_peak_m_{k}"] == float(np.max(np.abs(travel)))
+        assert m[f"travel_after_fault_rms_m_{k}"] == pytest.approx(float(np.sqrt(np.mean(travel**2))), rel=1e-12)
+        assert m[f"fz_dev_after_fault_peak_N_{k}"] == float(np.max(np.abs(dev)))
+        assert m[f"fz_dev_after_fault_rms_N_{k}"] == pytest.approx(float(np.sqrt(np.mean(dev**2))), rel=1e-12)
+    healthy = "fr" if kind == "full_car" else "r"
+    after, whole = m[f"travel_after_fault_peak_m_{corner}"], m[f"travel_peak_m_{corner}"]
+    assert after < 0.5 * whole  # the whole-run peak is the start's, before the fault
+    assert whole == pytest.approx(m[f"travel_peak_m_{healthy}"], rel=0.3)  # the same heave at every corner
+    assert m[f"fz_dev_after_fault_rms_N_{corner}"] > 1.2 * m[f"fz_dev_rms_N_{corner}"]
+    assert m[f"fz_dev_after_fault_rms_N_{healthy}"] < 0.5 * m[f"fz_dev_rms_N_{healthy}"]
+    assert m[f"fz_dev_after_fault_peak_N_{corner}"] > 10 * m[f"fz_dev_after_fault_peak_N_{healthy}"]
+
+
+def test_after_fault_metrics_are_left_out_without_a_fault_within_the_run():
+    cfg, traj = _faulted_car_run("half_car", [], duration=0.6)
+    healthy = compute_metrics(traj, cfg)
+    cfg, traj = _faulted_car_run("half_car", [{"time": 5.0, "K_a_factor": 50.0}], duration=0.6)
+    late = compute_metrics(traj, cfg)
+    assert "travel_peak_m_f" in healthy and not any("after_fault" in k for k in healthy)
+    assert late == healthy  # a fault after the end changes nothing, and names nothing

@@ -79,6 +79,11 @@ travel_rms_m_c, travel_peak_m_c     suspension travel z_s_c - z_u_c of corner c
 fz_dev_rms_N_c, fz_dev_peak_N_c     F_z_c minus its static share (:func:`static_tire_loads_N`)
 liftoff_count_c, liftoff_time_s_c   separate intervals, and the time (rows x dt), with F_z_c <= 0
 u_rms_N_c, u_peak_N_c               the applied force of corner c's actuator
+travel_after_fault_rms_m_c,         RMS and max |z_s_c - z_u_c| over the rows from the first fault of the run
+travel_after_fault_peak_m_c         (t >= its time) to the end; every corner, the faulted or not; left out when
+                                    no fault happens within the run
+fz_dev_after_fault_rms_N_c,         RMS and max |F_z_c - static share| over the same rows
+fz_dev_after_fault_peak_N_c
 duration_s                          rows x dt
 ==================================  =============================================================================
 
@@ -90,6 +95,8 @@ from 20 Hz (above 1 Hz We falls as 1/f, where the bilinear map's frequency warpi
 
 A window's metrics are computed only when the run covers the whole window; the names follow the parameters
 (``fz_window=(17.5, 18)`` gives ``fz_dev_17p5_18s_peak_N``; ``settle_band_m=0.0005`` gives ``zs_settle_0p5mm_s``).
+A vehicle's window after its first fault is named by what opens it, ``after_fault`` (:data:`AFTER_FAULT`), not by
+its times, so that a sweep over the fault's time has one column per metric; it always reaches the end of the run.
 
 The Wk weighting (ISO 2631-1:1997 Annex A, vertical whole-body, seated; the same filter in ISO 8041) is the
 product of four analog sections, s = j 2 pi f, omega_i = 2 pi f_i:
@@ -132,6 +139,7 @@ __all__ = [
     "static_tire_loads_N",
     "runs",
     "WE_PARAMETERS",
+    "AFTER_FAULT",
     "WEIGHTINGS",
     "ROTATION_FACTORS",
     "VEHICLE_CORNERS",
@@ -160,6 +168,11 @@ WEIGHTINGS = {"Wk": WK_PARAMETERS, "We": WE_PARAMETERS}
 #: (r_x) 0.63, pitch (r_y) 0.40 (yaw, r_z, 0.20, is no degree of freedom here). k a_w is then in m/s^2 and enters
 #: the vibration total value of 6.5, eq. (10), beside the translational axes.
 ROTATION_FACTORS = {"roll": 0.63, "pitch": 0.40}
+
+#: The window of a vehicle's per-corner metrics from the first fault of the run to its end, as it appears in their
+#: names (``travel_after_fault_peak_m_fl``): one name whatever the fault's time, so that runs with faults at
+#: different times share their columns.
+AFTER_FAULT = "after_fault"
 
 #: The paper's windows: Fig. 6(a) zooms F_z around 18 s; the chattering after the 10 s rock, to the end (20 s).
 PAPER_FZ_WINDOW = (17.0, 19.0)  # s
@@ -564,17 +577,27 @@ def vehicle_metrics(traj, config, *, wk_method: str = "bilinear") -> dict[str, f
         total += (ROTATION_FACTORS["roll"] * out["ddphi_we_rms_radps2"]) ** 2
     out["seat_av_mps2"] = math.sqrt(total)
 
-    # Per corner: suspension travel, tire load about its static share, lift-off (F_z_c <= 0), the actuator.
+    # Per corner: suspension travel, tire load about its static share, lift-off (F_z_c <= 0), the actuator; and
+    # travel and tire load after the first fault of the run (a fault's effect is not hidden by what came before).
     static = static_tire_loads_N(v, kind)
+    t = np.asarray(c["t"])
+    faults = [f.time for f in getattr(config, "faults", ()) or () if f.time <= t[-1] + 1e-12]
+    after = t >= min(faults) - 1e-12 if faults else None
     for k in VEHICLE_CORNERS[kind]:
         travel = c[f"z_s_{k}"] - c[f"z_u_{k}"]  # m
         fz = np.asarray(c[f"F_z_{k}"])  # N
+        fz_dev = fz - static[k]  # N
         out[f"travel_rms_m_{k}"], out[f"travel_peak_m_{k}"] = _rms(travel), _peak(travel)
-        out[f"fz_dev_rms_N_{k}"], out[f"fz_dev_peak_N_{k}"] = _rms(fz - static[k]), _peak(fz - static[k])
+        out[f"fz_dev_rms_N_{k}"], out[f"fz_dev_peak_N_{k}"] = _rms(fz_dev), _peak(fz_dev)
         episodes, rows = runs(fz <= 0)
         out[f"liftoff_count_{k}"] = float(episodes)
         out[f"liftoff_time_s_{k}"] = rows * dt
         out[f"u_rms_N_{k}"], out[f"u_peak_N_{k}"] = _rms(c[f"u_{k}"]), _peak(c[f"u_{k}"])
+        if after is not None:
+            out[f"travel_{AFTER_FAULT}_rms_m_{k}"] = _rms(travel[after])
+            out[f"travel_{AFTER_FAULT}_peak_m_{k}"] = _peak(travel[after])
+            out[f"fz_dev_{AFTER_FAULT}_rms_N_{k}"] = _rms(fz_dev[after])
+            out[f"fz_dev_{AFTER_FAULT}_peak_N_{k}"] = _peak(fz_dev[after])
     return _finite(out)
 
 
