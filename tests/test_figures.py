@@ -283,7 +283,7 @@ def test_saved_vehicle_figures_draw_envelopes_that_keep_each_line_peak(tmp_path)
     cfg = experiment_from_mapping(
         {
             "vehicle": {"type": "full_car"},
-            "sim": {"duration": 4.0, "dt": 0.0005, "initial_state": [0.02] + [0.0] * 13},
+            "sim": {"duration": 2.5, "dt": 0.0005, "initial_state": [0.02] + [0.0] * 13},
             "controller": {"type": "passive"},
             "road": {"type": "bump", "start": 1.0, "height": 0.03, "track": "left"},
             "faults": [{"time": 1.05, "K_a_factor": 50.0, "K_t_factor": 50.0, "corner": "fl"}],

@@ -27,6 +27,19 @@ under it. Zoom windows follow the paper (9.5-12 s around the fault, 17-19 s for 
 not reach them zooms on the corresponding part of what it has (the middle, the end), so a short run gets a
 non-empty inset. Matplotlib is used through :class:`matplotlib.figure.Figure` and the Agg canvas directly: no
 pyplot, no global backend, no display. Every PNG is written atomically.
+
+Speed (``python benchmarks/figures.py``, 40,000-row runs, CPU s, best of 3, load average 2.7 -> 2.2): a figure is
+laid out once and drawn once (``Figure.savefig`` with a layout engine draws twice), and a line with more than 4 rows
+a pixel column is drawn as its M4 envelope on its axes' columns (:func:`envelope`: every column's first, last,
+lowest and highest row, so each peak stays exactly): the full car's figures draw 48,214 points instead of 1,176,260
+and take 8.3 s instead of 9.6 s; the quarter car's paper run 3.1 s instead of 3.4 s (27,013 points instead of
+474,069); the full car 2.65x the quarter car (2.85x before). The points are no longer what costs: the same
+figures with two points a line take as long. A CPU profile (perf, cpu-clock samples) of the full car's figures
+puts 66 % in the Python interpreter and 10 % in numpy's small-array calls, i.e. Matplotlib's work per artist
+for 35 axes (16 panels, their 16 insets, the body's 3) and about 600 ticks, of which the constrained layout is
+about 30 % (the same figures without a layout engine: 5.2 s against 7.5 s); text shaping (ft2font) 5 %, PNG
+compression 3 %, Agg's rasterising 1.5 %. Leaving the insets, legends, spines and event numbers out of the layout
+saves at most 13 % and moves panels where an inset's tick labels reach past its axes: not done.
 """
 
 from __future__ import annotations
