@@ -162,3 +162,19 @@ def test_per_corner_figures_one_per_swept_value():
         ax = panel(figures[f"per_corner_faults.0.corner-{corner}"], "fz_dev_peak_N_<corner>")
         peaks = {round(float(line.get_xdata()[0])) for line in ax.lines if line.get_ydata()[0] == 1000.0}
         assert peaks == {at}  # the faulted corner's load, from this value's cases only
+
+
+def test_after_fault_metrics_of_a_vehicle_are_per_corner_with_their_unit():
+    """A faulted full car's metrics (the linear model, exact per step): the after-fault windows group by corner in
+    the report, under their name without the corner, and keep their unit in results.parquet."""
+    from vehicle_stub import linear_vehicle_run
+
+    from tsfnn.batch.results import metric_unit
+    from tsfnn.metrics import compute_metrics
+
+    cfg, traj = linear_vehicle_run("full_car", duration=1.5, fault_corner="fl", fault_time=1.0)
+    names = list(compute_metrics(traj, cfg))
+    groups = report.corner_metrics(names)
+    for head, unit in (("travel_after_fault_peak_m", "m"), ("fz_dev_after_fault_rms_N", "N")):
+        assert groups[head] == tuple((c, f"{head}_{c}") for c in ("fl", "fr", "rl", "rr"))
+        assert metric_unit(f"{head}_fl") == unit

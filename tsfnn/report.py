@@ -143,7 +143,8 @@ def _cell(ok: list[dict], m: str) -> str:
 UNDEFINED = "undefined"
 UNDEFINED_NOTE = (
     "`undefined`: no finished case of that row defines the metric (a settling time when the body never settles"
-    " within the run or there is no fault, a window past the run's end); `(k of n)`: the mean over the k of the n"
+    " within the run or there is no fault, a vehicle's metric after its first fault when no fault happens within the"
+    " run, a window past the run's end); `(k of n)`: the mean over the k of the n"
     " finished cases that define it."
 )
 
