@@ -27,6 +27,19 @@ under it. Zoom windows follow the paper (9.5-12 s around the fault, 17-19 s for 
 not reach them zooms on the corresponding part of what it has (the middle, the end), so a short run gets a
 non-empty inset. Matplotlib is used through :class:`matplotlib.figure.Figure` and the Agg canvas directly: no
 pyplot, no global backend, no display. Every PNG is written atomically.
+
+Speed (``python benchmarks/figures.py``, 40,000-row runs, CPU s, best of 3, load average 2.7 -> 2.2): a figure is
+laid out once and drawn once (``Figure.savefig`` with a layout engine draws twice), and a line with more than 4 rows
+a pixel column is drawn as its M4 envelope on its axes' columns (:func:`envelope`: every column's first, last,
+lowest and highest row, so each peak stays exactly): the full car's figures draw 48,214 points instead of 1,176,260
+and take 8.3 s instead of 9.6 s; the quarter car's paper run 3.1 s instead of 3.4 s (27,013 points instead of
+474,069); the full car 2.65x the quarter car (2.85x before). The points are no longer what costs: the same
+figures with two points a line take as long. A CPU profile (perf, cpu-clock samples) of the full car's figures
+puts 66 % in the Python interpreter and 10 % in numpy's small-array calls, i.e. Matplotlib's work per artist
+for 35 axes (16 panels, their 16 insets, the body's 3) and about 600 ticks, of which the constrained layout is
+about 30 % (the same figures without a layout engine: 5.2 s against 7.5 s); text shaping (ft2font) 5 %, PNG
+compression 3 %, Agg's rasterising 1.5 %. Leaving the insets, legends, spines and event numbers out of the layout
+saves at most 13 % and moves panels where an inset's tick labels reach past its axes: not done.
 """
 
 from __future__ import annotations
@@ -35,6 +48,7 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from matplotlib import image as mpl_image
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -50,6 +64,7 @@ __all__ = [
     "vehicle_of",
     "static_tire_load",
     "zoom_window",
+    "envelope",
 ]
 
 _DPI = 110
@@ -116,9 +131,63 @@ def _new_figure(width: float = 9.0, height: float = 5.2) -> Figure:
     return fig
 
 
+def envelope(column: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The rows of a line that its drawing needs: the M4 aggregation (Jugel et al., "M4: A Visualization-Oriented
+    Time Series Data Aggregation", VLDB 2014). ``column`` is each row's pixel column (integers, in the order of the
+    rows, non-decreasing); each column keeps its first, last, lowest and highest row. Drawn in order, these rows
+    cover in every column the same span as all the rows (the segments between columns are the line's own), so the
+    line's peaks are kept exactly. Returns the indices of the rows kept, ascending."""
+    column, y = np.asarray(column), np.asarray(y)
+    n = y.size
+    starts = np.flatnonzero(np.diff(column, prepend=column[:1] - 1))
+    counts = np.diff(np.append(starts, n))
+    bucket = np.repeat(np.arange(starts.size), counts)
+
+    def first(mask):  # the first row of each column where mask holds (every column has one)
+        rows = np.flatnonzero(mask)
+        return rows[np.unique(bucket[rows], return_index=True)[1]]
+
+    lowest = first(y == np.repeat(np.minimum.reduceat(y, starts), counts))
+    highest = first(y == np.repeat(np.maximum.reduceat(y, starts), counts))
+    return np.unique(np.concatenate([starts, starts + counts - 1, lowest, highest]))
+
+
+def _draw_envelopes(fig: Figure) -> None:
+    """Replace the data of each line of ``fig`` that has more than 4 rows a pixel column by its :func:`envelope`
+    on the columns of its axes (after the layout: the positions are final). A line whose x goes back or whose
+    data is not finite everywhere (a NaN gap must stay where it is) is drawn whole. Called at saving, once
+    everything that reads the lines' data (limits, the emptiest corner) has read all of it."""
+    axes = list(fig.axes)
+    while axes:
+        ax = axes.pop()
+        axes.extend(ax.child_axes)
+        for line in ax.get_lines():
+            x, y = np.asarray(line.get_xdata(orig=True)), np.asarray(line.get_ydata(orig=True))
+            if x.ndim != 1 or x.size != y.size or x.size < 8 or not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+                continue
+            px = ax.get_xaxis_transform().transform(np.column_stack([x, np.zeros_like(x)]))[:, 0]
+            column = np.floor(px).astype(np.int64)
+            if np.any(np.diff(column) < 0) or x.size <= 4 * (column[-1] - column[0] + 1):
+                continue
+            keep = envelope(column, y)
+            line.set_data(x[keep], y[keep])
+
+
 def _save(fig: Figure, path: Path) -> Path:
+    """Lay ``fig`` out (its constrained layout, once), draw it once on its Agg canvas and write the PNG.
+
+    ``Figure.savefig`` with a layout engine draws the figure twice (a layout pass, then the drawing); the canvas's
+    buffer written with ``matplotlib.image.imsave``, as ``FigureCanvasAgg.print_png`` does, is the same file from
+    one draw. Between the layout and the drawing, long lines are cut to their envelopes on the pixel columns of
+    their axes (:func:`_draw_envelopes`)."""
+    engine = fig.get_layout_engine()
+    if engine is not None:
+        engine.execute(fig)
+        fig.set_layout_engine("none")
+    _draw_envelopes(fig)
+    fig.canvas.draw()
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=_DPI)
+        mpl_image.imsave(tmp, fig.canvas.buffer_rgba(), format="png", origin="upper", dpi=fig.dpi)
     return path
 
 
