@@ -826,7 +826,7 @@ def test_kill_pool_stops_a_running_case_now():
     workers = list(pool._processes.values())
     assert workers and all(p.is_alive() for p in workers)
     _kill_pool(pool)
-    for p in workers:
-        p.join(timeout=10)
-        assert not p.is_alive()
-    assert time.monotonic() - t0 < 55
+    # the exit code, not is_alive() after one join: the pool's own thread may reap the worker first
+    while any(p.exitcode is None for p in workers):
+        assert time.monotonic() - t0 < 55, "a worker still runs its case"
+        time.sleep(0.05)
