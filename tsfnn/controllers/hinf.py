@@ -505,13 +505,13 @@ class HinfController(Controller):
     With numba (``tsfnn._speed.NUMBA``), ``compute`` is the compiled :func:`tsfnn._numba.linear_step` with this
     law's arrays bound (y = My x + Md (x - x_prev) / T with My, Md the rows of :data:`MEASURE`), and the ideal loop
     runs compiled whole around the same step (:meth:`compiled_kernel`): bit for bit the Python loop's rows. The
-    20 s paper run then costs 1.00x the bare ``mj_step`` loop (``benchmarks/controllers.py hinf``, load 5.7; the
-    Python loop with the numpy law 2.15x at that load, 1.85x quiet; docs/speed.md): the time is the physics, the
-    law's some 120 multiply-adds a period cost about 0.1 us. Without numba, ``compute`` is :meth:`compute_numpy`,
-    the reference the kernel is tested equal to (within rounding: BLAS sums in another order): two buffers of n + 2
-    entries, [xk, sd, ab]; the period's y is written into the current one, and ``numpy.dot(M, current, out=...)``
-    writes [xk(k+1), u(k)] into the first n + 1 entries of the other, which becomes the current one (its last two
-    entries are the next period's y).
+    20 s paper run then costs 1.00-1.06x the bare ``mj_step`` loop (``benchmarks/controllers.py hinf``, load
+    5.7-1.1; the Python loop with the numpy law 2.15x at load 5.7, 1.85x quiet; docs/speed.md): the time is the
+    physics, the law's some 120 multiply-adds a period cost about 0.1 us. Without numba, ``compute`` is
+    :meth:`compute_numpy`, the reference the kernel is tested equal to (within rounding: BLAS sums in another
+    order): two buffers of n + 2 entries, [xk, sd, ab]; the period's y is written into the current one, and
+    ``numpy.dot(M, current, out=...)`` writes [xk(k+1), u(k)] into the first n + 1 entries of the other, which
+    becomes the current one (its last two entries are the next period's y).
     """
 
     signal_names = ("sd_m", "ab_mps2")
