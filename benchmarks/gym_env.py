@@ -25,15 +25,15 @@ stacks (``make``'s and ``make``'s with ``TimeLimit``) around an environment whos
 Measured with the held action in the compiled loop (main at ec41b10; 2 cores shared with other work, load average
 1.35; 20 s, 5 repeats), CPU time: ``env.unwrapped`` 1.56x (1.56-1.57), ``gymnasium.make`` 1.58x (1.49-1.69), with
 ``TimeLimit`` 1.78x (1.45-2.54); wall time 1.57-1.80x (at load 4.3 on the branch: 1.70x, 1.65x, 1.67x). The
-issue's target, 2.5x, is met (before: 2.83x, 2.85x, 2.88x at load 2.3-3.8). The wrappers cost 0.3-0.7 us per step (``TimeLimit`` 0.4 us more). Where the time goes, adding one
-part at a time (a step is one control period, two physics steps in the paper's experiment; load 3.3-4.3, medians of
-3): the rows in the compiled loop run whole 0.82-0.85x (the physics alone: ``mj_step`` from C without the Python
-bare loop's own overhead), cut into one chunk per step 1.18-1.23x (``run_chunk``'s Python and the call into the
-loop, through its entry point: numba's typing of its dozen arrays, skipped there, cost 0.5x), the reward terms
-+0.12x (compiled, ``tsfnn._numba.reward_terms``; in Python 0.25x), the observation +0.2x (left by the loop in its
-state, copied and checked against the box), the step's own Python (the action, the reward, ``info``) +0.1x.
-Without numba, or with ``[sensors]``, a non-ideal actuator, the contact tire or bump stops, the episode runs the
-Python loop, as before (2.8x on a quieter machine).
+issue's target, 2.5x, is met (before: 2.83x, 2.85x, 2.88x at load 2.3-3.8). The wrappers cost 0.3-0.7 us per
+step (``TimeLimit`` 0.4 us more). Where the time goes, adding one part at a time (a step is one control period, two
+physics steps in the paper's experiment; load 3.3-4.3, medians of 3): the rows in the compiled loop run whole
+0.82-0.85x (the physics alone: ``mj_step`` from C without the Python bare loop's own overhead), cut into one chunk
+per step 1.18-1.23x (``run_chunk``'s Python and the call into the loop, through its entry point: numba's typing of
+its dozen arrays, skipped there, cost 0.5x), the reward terms +0.12x (compiled, ``tsfnn._numba.reward_terms``; in
+Python 0.25x), the observation +0.2x (left by the loop in its state, copied and checked against the box), the
+step's own Python (the action, the reward, ``info``) +0.1x. Without numba, or with ``[sensors]``, a non-ideal
+actuator, the contact tire or bump stops, the episode runs the Python loop, as before (2.8x on a quieter machine).
 """
 
 import argparse
