@@ -33,13 +33,15 @@ laid out once and drawn once (``Figure.savefig`` with a layout engine draws twic
 a pixel column is drawn as its M4 envelope on its axes' columns (:func:`envelope`: every column's first, last,
 lowest and highest row, so each peak stays exactly): the full car's figures draw 48,214 points instead of 1,176,260
 and take 8.3 s instead of 9.6 s; the quarter car's paper run 3.1 s instead of 3.4 s (27,013 points instead of
-474,069); the full car 2.65x the quarter car (2.85x before). The points are no longer what costs: the same
-figures with two points a line take as long. A CPU profile (perf, cpu-clock samples) of the full car's figures
-puts 66 % in the Python interpreter and 10 % in numpy's small-array calls, i.e. Matplotlib's work per artist
-for 35 axes (16 panels, their 16 insets, the body's 3) and about 600 ticks, of which the constrained layout is
-about 30 % (the same figures without a layout engine: 5.2 s against 7.5 s); text shaping (ft2font) 5 %, PNG
-compression 3 %, Agg's rasterising 1.5 %. Leaving the insets, legends, spines and event numbers out of the layout
-saves at most 13 % and moves panels where an inset's tick labels reach past its axes: not done.
+474,069); the full car 2.65x the quarter car (2.85x before). Of the 1.3 s, the envelopes are 0.3 s (8.06 s against
+8.35 s without them, best of 4, load 2.6) and the one draw the rest: the points never were what costs (the same
+figures with two points a line take as long, and so does the vehicles' ``comparison.png`` of 8 controllers, 48 axes,
+4,800,288 points drawn as 112,583). A CPU profile (perf, cpu-clock samples) of the full car's figures puts 66 % in
+the Python interpreter and 10 % in numpy's small-array calls, i.e. Matplotlib's work per artist for 35 axes (16
+panels, their 16 insets, the body's 3) and about 600 ticks, of which the constrained layout is about 30 % (the same
+figures without a layout engine: 5.2 s against 7.5 s); text shaping (ft2font) 5 %, PNG compression 3 %, Agg's
+rasterising 1.5 %. Leaving the insets, legends, spines and event numbers out of the layout saves at most 13 % and
+moves panels where an inset's tick labels reach past its axes: not done.
 """
 
 from __future__ import annotations
