@@ -294,10 +294,12 @@ def test_saved_vehicle_figures_draw_envelopes_that_keep_each_line_peak(tmp_path)
     fig = dict(vehicle_figures(traj, cfg))["fig6a_normal_force.png"]
     panels = [ax for ax in fig.axes if ax.get_title()]
     assert len(panels) == 4
-    before = {ax.get_title(): ax.lines[0].get_ydata().copy() for ax in panels}
+    lines = [line for ax in panels for a in (ax, *ax.child_axes) for line in a.lines if len(line.get_xdata()) > 2]
+    assert len(lines) == 8  # F_z of each panel and of its inset (the window around 18 s: the run's end here)
+    before = [line.get_ydata().copy() for line in lines]
     _save(fig, tmp_path / "fig6a.png")
     _check_png(tmp_path / "fig6a.png")
-    for ax in panels:
-        drawn, whole = ax.lines[0].get_ydata(), before[ax.get_title()]
-        assert whole.size == n and drawn.size < n / 2
+    for line, whole in zip(lines, before):
+        drawn = line.get_ydata()
+        assert drawn.size < whole.size / 2 and whole.size >= n / 3
         assert (drawn.max(), drawn.min(), drawn[0], drawn[-1]) == (whole.max(), whole.min(), whole[0], whole[-1])

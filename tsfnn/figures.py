@@ -159,10 +159,14 @@ def _draw_envelopes(fig: Figure) -> None:
     on the columns of its axes (after the layout: the positions are final). A line whose x goes back or whose
     data is not finite everywhere (a NaN gap must stay where it is) is drawn whole. Called at saving, once
     everything that reads the lines' data (limits, the emptiest corner) has read all of it."""
+    renderer = fig.canvas.get_renderer()
     axes = list(fig.axes)
     while axes:
         ax = axes.pop()
         axes.extend(ax.child_axes)
+        locator = ax.get_axes_locator()
+        if locator is not None:  # an inset: placed on its parent, which the layout has just moved (as draw does)
+            ax.apply_aspect(locator(ax, renderer))
         for line in ax.get_lines():
             x, y = np.asarray(line.get_xdata(orig=True)), np.asarray(line.get_ydata(orig=True))
             if x.ndim != 1 or x.size != y.size or x.size < 8 or not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
@@ -183,9 +187,9 @@ def _save(fig: Figure, path: Path) -> Path:
     one draw. Between the layout and the drawing, long lines are cut to their envelopes on the pixel columns of
     their axes (:func:`_draw_envelopes`)."""
     engine = fig.get_layout_engine()
-    if engine is not None:
+    if engine is not None and fig.axes:  # as Figure.draw runs it
         engine.execute(fig)
-        fig.set_layout_engine("none")
+    fig.set_layout_engine("none")
     _draw_envelopes(fig)
     fig.canvas.draw()
     with atomic_path(path) as tmp:
