@@ -41,7 +41,10 @@ the Python interpreter and 10 % in numpy's small-array calls, i.e. Matplotlib's 
 panels, their 16 insets, the body's 3) and about 600 ticks, of which the constrained layout is about 30 % (the same
 figures without a layout engine: 5.2 s against 7.5 s); text shaping (ft2font) 5 %, PNG compression 3 %, Agg's
 rasterising 1.5 %. Leaving the insets, legends, spines and event numbers out of the layout saves at most 13 % and
-moves panels where an inset's tick labels reach past its axes: not done.
+moves panels where an inset's tick labels reach past its axes: not done. On this shared machine CPU times scatter by
+20 % and more (a rerun at load 3.0 -> 2.6 gave the full car 13.6 s against 12.4 s for the plain writer, 14.1 s
+against 16.1 s wall); the count of Python function calls (cProfile) does not: the full car's figures 5,823,494
+against 7,062,518, the quarter car's 1,926,364 against 2,336,629 (18 % fewer either way).
 """
 
 from __future__ import annotations
