@@ -33,13 +33,18 @@ laid out once and drawn once (``Figure.savefig`` with a layout engine draws twic
 a pixel column is drawn as its M4 envelope on its axes' columns (:func:`envelope`: every column's first, last,
 lowest and highest row, so each peak stays exactly): the full car's figures draw 48,214 points instead of 1,176,260
 and take 8.3 s instead of 9.6 s; the quarter car's paper run 3.1 s instead of 3.4 s (27,013 points instead of
-474,069); the full car 2.65x the quarter car (2.85x before). The points are no longer what costs: the same
-figures with two points a line take as long. A CPU profile (perf, cpu-clock samples) of the full car's figures
-puts 66 % in the Python interpreter and 10 % in numpy's small-array calls, i.e. Matplotlib's work per artist
-for 35 axes (16 panels, their 16 insets, the body's 3) and about 600 ticks, of which the constrained layout is
-about 30 % (the same figures without a layout engine: 5.2 s against 7.5 s); text shaping (ft2font) 5 %, PNG
-compression 3 %, Agg's rasterising 1.5 %. Leaving the insets, legends, spines and event numbers out of the layout
-saves at most 13 % and moves panels where an inset's tick labels reach past its axes: not done.
+474,069); the full car 2.65x the quarter car (2.85x before). Of the 1.3 s, the envelopes are 0.3 s (8.06 s against
+8.35 s without them, best of 4, load 2.6) and the one draw the rest: the points never were what costs (the same
+figures with two points a line take as long, and so does the vehicles' ``comparison.png`` of 8 controllers, 48 axes,
+4,800,288 points drawn as 112,583). A CPU profile (perf, cpu-clock samples) of the full car's figures puts 66 % in
+the Python interpreter and 10 % in numpy's small-array calls, i.e. Matplotlib's work per artist for 35 axes (16
+panels, their 16 insets, the body's 3) and about 600 ticks, of which the constrained layout is about 30 % (the same
+figures without a layout engine: 5.2 s against 7.5 s); text shaping (ft2font) 5 %, PNG compression 3 %, Agg's
+rasterising 1.5 %. Leaving the insets, legends, spines and event numbers out of the layout saves at most 13 % and
+moves panels where an inset's tick labels reach past its axes: not done. On this shared machine CPU times scatter by
+20 % and more (a rerun at load 3.0 -> 2.6 gave the full car 13.6 s against 12.4 s for the plain writer, 14.1 s
+against 16.1 s wall); the count of Python function calls (cProfile) does not: the full car's figures 5,823,494
+against 7,062,518, the quarter car's 1,926,364 against 2,336,629 (18 % fewer either way).
 """
 
 from __future__ import annotations
@@ -157,10 +162,14 @@ def _draw_envelopes(fig: Figure) -> None:
     on the columns of its axes (after the layout: the positions are final). A line whose x goes back or whose
     data is not finite everywhere (a NaN gap must stay where it is) is drawn whole. Called at saving, once
     everything that reads the lines' data (limits, the emptiest corner) has read all of it."""
+    renderer = fig.canvas.get_renderer()
     axes = list(fig.axes)
     while axes:
         ax = axes.pop()
         axes.extend(ax.child_axes)
+        locator = ax.get_axes_locator()
+        if locator is not None:  # an inset: placed on its parent, which the layout has just moved (as draw does)
+            ax.apply_aspect(locator(ax, renderer))
         for line in ax.get_lines():
             x, y = np.asarray(line.get_xdata(orig=True)), np.asarray(line.get_ydata(orig=True))
             if x.ndim != 1 or x.size != y.size or x.size < 8 or not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
@@ -181,9 +190,9 @@ def _save(fig: Figure, path: Path) -> Path:
     one draw. Between the layout and the drawing, long lines are cut to their envelopes on the pixel columns of
     their axes (:func:`_draw_envelopes`)."""
     engine = fig.get_layout_engine()
-    if engine is not None:
+    if engine is not None and fig.axes:  # as Figure.draw runs it
         engine.execute(fig)
-        fig.set_layout_engine("none")
+    fig.set_layout_engine("none")
     _draw_envelopes(fig)
     fig.canvas.draw()
     with atomic_path(path) as tmp:
