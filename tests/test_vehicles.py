@@ -213,17 +213,18 @@ class _Plain:
         return self.inner.signals()
 
 
+@pytest.mark.parametrize("ctrl", ["tsfnn", pytest.param("hinf", marks=pytest.mark.slow)])
 @pytest.mark.parametrize("kind", KINDS)
-def test_the_per_corner_tsfnn_runs_its_rows_as_the_plain_python_wrapper_does(kind):
-    """A per-corner T-S FNN runs in the compiled loop (tsfnn._numba: its Corners kernel) and gives the rows, bit for
-    bit, of the same controllers called through plain Python in the Python loop (PerCorner's general path, the
-    vehicle's corner_states)."""
+def test_the_per_corner_kernels_run_their_rows_as_the_plain_python_wrapper_does(kind, ctrl):
+    """A per-corner T-S FNN (or hinf) runs in the compiled loop (tsfnn._numba: its Corners kernel) and gives the
+    rows, bit for bit, of the same controllers called through plain Python in the Python loop (PerCorner's general
+    path, the vehicle's corner_states)."""
     from tsfnn.controllers import build_controller
     from tsfnn.controllers.base import PerCorner
     from tsfnn.sim import Simulation
     from tsfnn.vehicles import make_plant
 
-    cfg = _scenario(kind, controller="tsfnn", duration=0.4)
+    cfg = _scenario(kind, controller=ctrl, duration=0.4)
     plain = PerCorner(
         lambda p, T: _Plain(build_controller(cfg.controller, p, T)), make_plant(cfg), cfg.sim.control_period
     )
@@ -234,10 +235,35 @@ def test_the_per_corner_tsfnn_runs_its_rows_as_the_plain_python_wrapper_does(kin
     assert a.divergence is None and b.divergence is None and len(a) == cfg.sim.n_steps
     for c in a.column_names:
         assert a[c].tobytes() == b[c].tobytes(), c
-    assert a.signals.keys() == b.signals.keys() and len(a.signals) == 27 * len(CORNERS[kind])
+    per_corner = {"tsfnn": 27, "hinf": 2}[ctrl]  # the T-S FNN's signals; hinf's measurements (sd, ab)
+    assert a.signals.keys() == b.signals.keys() and len(a.signals) == per_corner * len(CORNERS[kind])
     for s in a.signals:
         assert a.signals[s].tobytes() == b.signals[s].tobytes(), s
-    assert np.abs(a.signals[f"e_norm_{KINDS[kind][2]}"]).max() > 0 and np.abs(a[f"u_{KINDS[kind][2]}"]).max() > 100
+    assert all(np.abs(a[f"u_{c}"]).max() > 100 for c in CORNERS[kind])
+
+
+def test_a_fresh_process_loads_the_vehicles_compiled_loop_from_the_disk_cache():
+    """After this process has run the full car's per-corner T-S FNN compiled (numba's disk cache written), a new
+    process runs it without compiling anything: the loop's first call there is a cache hit."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from tsfnn.sim import Simulation
+
+    assert Simulation(_scenario("full_car", controller="tsfnn", duration=0.01)).compiled
+    code = (
+        "import sys; sys.path.insert(0, 'tests')\n"
+        "from test_vehicles import _scenario; from tsfnn.sim import Simulation; from tsfnn import _numba\n"
+        "assert Simulation(_scenario('full_car', controller='tsfnn', duration=0.01)).compiled\n"
+        "st = _numba._closed_loop.stats\n"
+        "print(len(st.cache_hits), len(st.cache_misses))\n"
+    )
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=root)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["1", "0"], out.stdout
+    assert "compiling" not in out.stderr
 
 
 SLOW = {"mpc", "hinf"}
