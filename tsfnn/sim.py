@@ -505,15 +505,13 @@ class _PythonChunks:
         self.set_x = struct.Struct(f"{len(plant.state_adr)}d").pack_into  # x[:] = xs, without numpy's sequence path
         self.single = n_act == 1  # one actuator: forces are floats, as the quarter car's controllers give
         self.act = 0 if self.single else slice(0, n_act)
-        if not self.single:  # a vehicle: its roads written and its state and sensors read as runs of doubles
-            data, n = plant.data, len(plant.state_adr) // 2
-            if plant.state_adr != tuple(range(n)) + tuple(plant.model.nq + i for i in range(n)):
-                raise ValueError("a vehicle's state must be qpos[:n] ++ qvel[:n] (tsfnn.vehicles)")
+        if not self.single:  # a vehicle: its roads written and qpos, qvel, sensors read as runs of doubles
+            data, m = plant.data, plant.model
             self.buffers = [memoryview(a).cast("B") for a in (data.qpos, data.qvel, data.sensordata)]
-            self.road_at = (8 * self.road_q.start, 8 * self.road_v.start)  # byte offsets of the road joints
+            self.road_at = (8 * self.road_q.start, 8 * self.road_v.start)  # byte offsets of the road joints (slices)
             self.put_road = struct.Struct(f"{len(plant.corner_names)}d").pack_into
-            self.read_q = struct.Struct(f"{n}d").unpack_from  # the chassis' and wheels' q (or dq)
-            self.read_sensors = struct.Struct(f"{plant.model.nsensordata}d").unpack_from
+            self.read_q, self.read_v = struct.Struct(f"{m.nq}d").unpack_from, struct.Struct(f"{m.nv}d").unpack_from
+            self.read_sensors = struct.Struct(f"{m.nsensordata}d").unpack_from
         # MuJoCo's warning counter, bound once: building the view costs about as much as the rest of a short chunk
         self.badqacc = plant.data.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)]
         # the non-ideal plant (module docstring, 3', 3'', 4')
@@ -586,7 +584,7 @@ class _PythonChunks:
         # this block's road, row k at k - k0: the quarter car's as Python floats, a vehicle's as lists (one per wheel)
         z_r, dz_r = sim.z_r[k0:k1].tolist(), sim.dz_r[k0:k1].tolist()
         if not single:  # a vehicle's rows (__init__): its road joints, qpos, qvel and sensordata as bytes
-            put_road, read_q, read_sensors = self.put_road, self.read_q, self.read_sensors
+            put_road, read_q, read_v, read_sensors = self.put_road, self.read_q, self.read_v, self.read_sensors
             (bq, bv, bs), (rq, rv) = self.buffers, self.road_at
         xs_log, acc_log = [], []  # this block's states and accelerations (a vehicle's sensordata), logged at its end
         control_rows, u_cmds, us = [], [], []  # its control rows and their commands and forces, held for a period
@@ -615,7 +613,7 @@ class _PythonChunks:
             else:
                 put_road(bq, rq, *z_r[k - k0])
                 put_road(bv, rv, *dz_r[k - k0])
-                xs = read_q(bq) + read_q(bv)
+                xs = get_x(read_q(bq) + read_v(bv))
             # |x| <= lim; a NaN fails it at the first place, and MuJoCo's own checks reset a non-finite state
             # (reported by tsfnn.diagnostics), so min and max are the whole test
             if not (nlim <= min(xs) and max(xs) <= lim):
@@ -708,7 +706,10 @@ class _CompiledChunks:
         from . import _numba  # loaded by the controller already
 
         if type(kern) is tuple:  # PerCorner on a vehicle: one kernel per corner, all of one kind (a plain tuple)
-            kern = _numba.corners_kernel(kern, sim.plant.corner_levers)
+            lever = getattr(sim.plant, "corner_levers", None)  # how the vehicle sums its corner states
+            if lever is None:
+                return None
+            kern = _numba.corners_kernel(kern, lever)
         if len(sim.signal_names) != kern.sig.size:
             return None
         run = _numba.closed_loop()
