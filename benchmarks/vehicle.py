@@ -9,14 +9,16 @@ that both see the same machine load; the best of each is kept and their ratio pr
 time (``time.process_time``: the machine is shared) and wall time. The bare loop writes the road joints of every
 wheel (the rows the run writes) and calls ``mj_step``, nothing else, on the same model. The load average is printed.
 
-Measured on branch vehicle 004accf (one BLAS thread; a shared 2-core machine, load average 3.1-3.7), CPU-time
-ratio, best of 3: full car per-corner T-S FNN 2.53x (four 3125-rule kernels and mj_step in the compiled loop,
-tsfnn._numba's Corners kind; it was 4.23x in the Python loop), passive 2.16x, skyhook 2.29x (the Python loop);
-half car per-corner T-S FNN 1.89x, passive 2.15x. The issue's 3x is met by all of them. Where the per-corner
+Measured on branch vehicle (004accf and on main ec41b10 + 2 commits; one BLAS thread; a shared 2-core machine,
+load average 2.7-3.7), CPU-time ratio, best of 3, the range of two sessions: full car per-corner T-S FNN
+2.44-2.53x (four 3125-rule kernels and mj_step in the compiled loop, tsfnn._numba's Corners kind; it was 4.23x in
+the Python loop), passive 2.12-2.16x, skyhook 1.71-2.29x (the Python loop); half car per-corner T-S FNN
+1.89-2.44x, passive 2.15-2.30x. The issue's 3x is met by all of them. Where the per-corner
 T-S FNN's time goes now: the four kernels, about as much as the physics (their four 250 KB models are streamed
 through the cache every control period), and mj_step itself, slower in the run than in the bare loop (the kernels
-evict its data); no Python per row. On this machine mj_step's own cost differs by up to 1.7x from one process (or
-MjData) to the next, which is why the bare loop is measured beside each run, alternately, and the best kept.
+evict its data); no Python per row. On this machine mj_step's own cost differs by up to 2x from one process to the
+next (1.6-3.8 s of mj_step in the same 20 s passive run, load about 3), which is why the bare loop is measured in
+the same process beside each run, alternately, and the best kept.
 """
 
 from __future__ import annotations
