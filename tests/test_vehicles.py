@@ -242,6 +242,47 @@ def test_the_per_corner_kernels_run_their_rows_as_the_plain_python_wrapper_does(
     assert all(np.abs(a[f"u_{c}"]).max() > 100 for c in CORNERS[kind])
 
 
+@pytest.mark.parametrize("case", ["state-limit", "nan-command"])
+def test_a_vehicle_diverges_in_the_compiled_loop_where_and_as_in_the_python_loop(case):
+    """A state past sim.divergence_limit (the rock sets the wheels moving faster than 0.5 m/s), or a NaN command of
+    the rear corners (a NaN in their kernels' B^+): the compiled per-corner T-S FNN stops at the row, with the reason
+    and the state, that the same controllers in plain Python do, its rows up to there bit for bit theirs."""
+    from tsfnn import _numba
+    from tsfnn.controllers import build_controller
+    from tsfnn.controllers.base import PerCorner
+    from tsfnn.sim import Simulation
+    from tsfnn.vehicles import make_plant
+
+    cfg = _scenario("full_car", controller="tsfnn", duration=0.4)
+    if case == "state-limit":
+        cfg = _scenario("full_car", controller="tsfnn", duration=0.4, sim={**_sim(cfg), "divergence_limit": 0.5})
+
+    def build(p, T):
+        c = build_controller(cfg.controller, p, T)
+        if case == "nan-command" and p.m_us == cfg.vehicle.m_us_rear:  # the rear corners
+            c.compiled_kernel().p[_numba.P_BP : _numba.P_BP + 4] = np.nan
+        return c
+
+    plant, T = make_plant(cfg), cfg.sim.control_period
+    fast = Simulation(cfg, controller=PerCorner(build, plant, T))
+    assert fast.compiled
+    fast.run()
+    a, b = fast.trajectory(), simulate(cfg, controller=PerCorner(lambda p, T: _Plain(build(p, T)), plant, T))
+    assert a.divergence is not None and b.divergence is not None
+    assert a.divergence.message() == b.divergence.message() and a.divergence.time_s == b.divergence.time_s
+    if case == "state-limit":
+        assert "divergence_limit" in a.divergence.message() and 0.1 < a.divergence.time_s < 0.4
+    else:
+        assert "NaN" in a.divergence.message() and a.divergence.time_s == 0.0
+    assert len(a) == len(b)
+    for c in a.column_names:
+        assert a[c].tobytes() == b[c].tobytes(), c
+
+
+def _sim(cfg) -> dict:
+    return {"duration": cfg.sim.duration, "initial_state": list(cfg.sim.initial_state)}
+
+
 def test_a_fresh_process_loads_the_vehicles_compiled_loop_from_the_disk_cache():
     """After this process has run the full car's per-corner T-S FNN compiled (numba's disk cache written), a new
     process runs it without compiling anything: the loop's first call there is a cache hit."""
