@@ -68,6 +68,19 @@ def test_every_whole_vehicle_synthesis_reaches_its_gamma(kind, beta):
     assert norm * 0.9 < peak <= norm * (1 + 1e-9)
 
 
+def test_balanced_truncation_of_the_whole_vehicle_law_gives_the_order_asked_and_cannot_beat_the_optimum():
+    car = _car("half_car")
+    model = hinf.VehicleModel.of(car)
+    full = hinf.design_vehicle(hinf.Config(design="vehicle"), model)
+    cfg = hinf.Config(design="vehicle", order=10)
+    d = hinf.design_vehicle(cfg, model)
+    assert d.order == 10 and d.controller.nstates == 10 + 2  # K, then ActNom on each actuator
+    cl = _lft(d.P, d.K, 4, 2)
+    assert np.linalg.eigvals(cl.A).real.max() < 0
+    assert d.gamma_K == pytest.approx(float(control.linfnorm(cl)[0]), rel=1e-6)
+    assert d.gamma_K >= full.synthesis.gamma_min * (1 - cfg.gamma_rtol)  # measured: 0.606 against 0.567
+
+
 def test_the_design_plant_is_the_vehicles_linear_model_with_the_road_displacement_as_input():
     """From each wheel's road z_r_c (d1_c = z_r_c / Wroad) and each actuator's command u_c (kN, through ActNom), the
     measured travel and body accelerations are the vehicle's linear model's, dz_r = s z_r, on the full car."""
