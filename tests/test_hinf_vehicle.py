@@ -218,15 +218,22 @@ def test_config_errors_name_the_key(table, key):
     assert "\n" not in str(err.value)
 
 
-def test_a_bad_design_key_through_tsfnn_run_is_one_line_and_exit_2(tmp_path, capsys):
+@pytest.mark.parametrize(
+    ("kind", "table", "key", "words"),
+    [
+        ("full_car", '{type="hinf",design="vehicles"}', "controller.design", "'vehicle'"),
+        ("half_car", '{type="hinf",design="vehicle",order=3}', "controller.order", "does not stabilise"),
+    ],
+)
+def test_bad_keys_through_tsfnn_run_are_one_line_and_exit_2(kind, table, key, words, tmp_path, capsys):
     from tsfnn.cli import main
 
     out = tmp_path / "run"
-    code = main(["run", str(EXPERIMENTS / "full_car.toml"), "--out", str(out), "--set",
-                 'controller={type="hinf",design="vehicles"}', "--quiet", "--no-figures"])  # fmt: skip
+    code = main(["run", str(EXPERIMENTS / f"{kind}.toml"), "--out", str(out), "--set", f"controller={table}", "--quiet",
+                 "--no-figures"])  # fmt: skip
     assert code == 2
     err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "controller.design" in err and "'vehicle'" in err
+    assert err.count("\n") == 0 and key in err and words in err, err
     assert not out.exists()
 
 
