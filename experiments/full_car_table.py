@@ -5,8 +5,10 @@
 A row per plant (healthy; the front-left springs x50 at 10.05 s; every corner's x50) and controller, each metric the
 mean (min-max) over the road seeds whose case finished ok ("k of n seeds" when not all did), and the last column
 the seat's vibration total value over the passive car's on the same seed and plant (mean, min-max). The front-left
-corner's travel and tire load deviation peaks are given over the whole run and over the rows from the run's first
-fault on (tsfnn.metrics' ``*_after_fault_*``, left out of a run without a fault: blank on the healthy rows).
+corner's travel peak is given over the whole run and over the rows from the run's first fault on
+(``travel_after_fault_peak_m_fl``, left out of a run without a fault: blank on the healthy rows). The tire load
+deviation's peak after the fault (``fz_dev_after_fault_peak_N_fl``) is not a column: in every faulted case of the
+sweep it is the whole run's peak (the x50 tire), to the last digit.
 """
 
 from __future__ import annotations
@@ -30,7 +32,6 @@ COLUMNS = {
     "travel_peak_m_fl": ("fl travel peak (mm)", 1e3),
     "travel_after_fault_peak_m_fl": ("fl travel peak after the fault (mm)", 1e3),
     "fz_dev_peak_N_fl": ("fl tire load dev. peak (N)", 1.0),
-    "fz_dev_after_fault_peak_N_fl": ("fl tire load dev. peak after the fault (N)", 1.0),
     "liftoff_time_s_fl": ("fl lift-off (ms)", 1e3),
 }
 PLANTS = ("healthy", "fl x50 at 10.05 s", "all corners x50 at 10.05 s")
