@@ -302,6 +302,19 @@ class Simulation:
             coef[k0:k1] = c0
         return coef
 
+    def _assemble(self, cols: dict[str, np.ndarray], names, wall_time_s: float) -> Trajectory:
+        """The Trajectory of rows 0 .. k - 1: ``cols`` in the order of ``names``, the signals, events and divergence."""
+        m, sig = self.k, self._logs.sig
+        return Trajectory(
+            columns={c: np.ascontiguousarray(cols[c]) for c in names},
+            signals={s: np.ascontiguousarray(sig[:m, i]) for i, s in enumerate(self.signal_names)},
+            events=list(self.events),
+            divergence=self.divergence,
+            wall_time_s=wall_time_s,
+            warnings=self.plant.warnings(),
+            config=self.ran,
+        )
+
     def _vehicle_trajectory(self) -> Trajectory:
         """The rows of a half or full car (tsfnn.results.vehicle_columns): the chassis, then each corner's."""
         m, logs, plant = self.k, self._logs, self.plant
@@ -335,16 +348,7 @@ class Simulation:
             corner["F_z"] = _tire_load(static[i], corner["K_t"], corner["C_t"], corner)
             for k, val in corner.items():
                 cols[f"{k}_{c}"] = val
-        sig = logs.sig
-        traj = Trajectory(
-            columns={c: np.ascontiguousarray(cols[c]) for c in names},
-            signals={s: np.ascontiguousarray(sig[:m, i]) for i, s in enumerate(self.signal_names)},
-            events=list(self.events),
-            divergence=self.divergence,
-            wall_time_s=self._wall_s,
-            warnings=plant.warnings(),
-            config=self.ran,
-        )
+        traj = self._assemble(cols, names, self._wall_s)
         if traj.divergence is not None and not traj.divergence.hint:
             traj.divergence.hint = _vehicle_hint(plant, self.config)
         return traj
@@ -377,17 +381,7 @@ class Simulation:
             cols[c] = coef[:, i]
         for c, v in logs.extra.items():
             cols[c] = v[:m]
-        names = COLUMNS + tuple(logs.extra)
-        sig = logs.sig
-        traj = Trajectory(
-            columns={c: np.ascontiguousarray(cols[c]) for c in names},
-            signals={s: np.ascontiguousarray(sig[:m, i]) for i, s in enumerate(self.signal_names)},
-            events=list(self.events),
-            divergence=self.divergence,
-            wall_time_s=0.0,
-            warnings=self.plant.warnings(),
-            config=self.ran,
-        )
+        traj = self._assemble(cols, COLUMNS + tuple(logs.extra), 0.0)
         diagnose(traj, self.config)  # the divergence's one-line hint, and a divergence MuJoCo's reset would hide
         self.divergence = traj.divergence
         traj.wall_time_s = self._wall_s
