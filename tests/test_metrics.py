@@ -343,10 +343,15 @@ def main_cases():
     return [("quarter_car", cfg, Trajectory(columns=cols))]
 
 
-def test_quarter_car_metrics_are_the_main_branch_bit_for_bit():
+def test_quarter_car_metrics_are_the_main_branch_to_rounding():
+    """Every name, every value to a few ulp. Not to the last bit: numpy and scipy pick their SIMD kernels by the CPU,
+    whose sums round differently (seen: the Wk metrics 1 ulp apart on an AMD EPYC with AVX-512 against the machine
+    that wrote the file); a change of any metric's definition moves it by orders of magnitude more."""
     main = json.loads((Path(__file__).parent / "data" / "metrics_main.json").read_text())
     for name, cfg, traj in main_cases():
-        assert compute_metrics(traj, cfg) == main[name]  # every name, every value to the last bit
+        metrics = compute_metrics(traj, cfg)
+        assert sorted(metrics) == sorted(main[name])
+        assert metrics == pytest.approx(main[name], rel=4 * np.finfo(float).eps, abs=0.0)
 
 
 # --------------------------------------------------------------------------------------------- We

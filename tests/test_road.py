@@ -289,15 +289,22 @@ MAIN_DIRECT_TIMES = np.random.default_rng(0).uniform(-1.0, 40.0, 300)  # s, not 
 
 
 @pytest.mark.parametrize("name", list(MAIN_ROADS))
-def test_the_left_track_is_the_main_branch_profile_bit_for_bit(name):
+def test_the_left_track_is_the_main_branch_profile_to_rounding(name):
+    """To a few eps of each profile's peak, not to the last bit: the harmonic sums round by the CPU's SIMD kernels
+    (seen: 1.4 eps of the peak on an AMD EPYC with AVX-512 against the machine that wrote the file; the shapes without
+    harmonics, bit for bit). A changed profile, seed or phase moves it by orders of magnitude more."""
     main = np.load(Path(__file__).parent / "data" / "road_profiles_main.npz")
     road = make(**MAIN_ROADS[name])
     idx = main[f"{name}_idx"]
+
+    def close(got, want):
+        return got.shape == want.shape and np.all(np.abs(got - want) <= 8 * np.finfo(float).eps * np.abs(want).max())
+
     for sample in (road.sample, lambda t: road.sample_track(t, "left")):
         z, dz = sample(MAIN_GRID)
-        assert np.array_equal(z[idx], main[f"{name}_z"]) and np.array_equal(dz[idx], main[f"{name}_dz"])
+        assert close(z[idx], main[f"{name}_z"]) and close(dz[idx], main[f"{name}_dz"])
         z, dz = sample(MAIN_DIRECT_TIMES)
-        assert np.array_equal(z, main[f"{name}_z_direct"]) and np.array_equal(dz, main[f"{name}_dz_direct"])
+        assert close(z, main[f"{name}_z_direct"]) and close(dz, main[f"{name}_dz_direct"])
     assert np.count_nonzero(main[f"{name}_z"]) >= 3  # the picked rows do see the road
 
 

@@ -621,7 +621,7 @@ class _PythonChunks:
                 try:
                     u_cmd = compute(tl[k - k0], obs, u_prev)
                     u_cmd = float(u_cmd) if single else _forces(u_cmd, n_act)
-                except Exception as err:  # noqa: BLE001: the run stops as at a divergence; the rows so far are kept
+                except Exception as err:  # noqa: BLE001 - the run stops as at a divergence; the rows so far are kept
                     divergence = _raised(err, float(t[k]), xs, names)
                     break
                 if single:

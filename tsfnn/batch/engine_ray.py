@@ -87,7 +87,7 @@ def ray_session(workers: int | None, address: str | None, modules: list[str] = (
         except (ConnectionError, RuntimeError, ValueError) as err:  # unreachable, not Ray, refused: one line
             try:
                 ray.shutdown()  # whatever a failed init left behind
-            except Exception:  # noqa: BLE001: best effort
+            except Exception:  # noqa: BLE001 - best effort
                 pass
             raise ConfigError(
                 "--address", f"cannot connect to a Ray cluster at {address!r}: {_one_line(err)}"
@@ -173,7 +173,7 @@ def _probe_ray_address(address: str) -> None:
                 raise ConfigError(
                     "--address", f"cannot connect to a Ray cluster at {address!r}: {_one_line(err)}"
                 ) from None
-            except Exception:  # noqa: BLE001: "auto" without a cluster and the like: ray.init says it better
+            except Exception:  # noqa: BLE001 - "auto" without a cluster and the like: ray.init says it better
                 return
             if target is None:  # "local" (or "auto" naming none): ray.init starts a Ray here
                 return
@@ -223,7 +223,7 @@ def _run_ray(ray, todo, workers: int | None, keep_of, timeout_s, sink) -> int:
         for ref in in_flight:
             try:
                 ray.cancel(ref, force=True)
-            except Exception:  # noqa: BLE001: best effort while stopping
+            except Exception:  # noqa: BLE001 - best effort while stopping
                 pass
         raise
     return lost

@@ -106,7 +106,7 @@ def run_case(
         record["error"] = _one_line(str(err))
     except ConfigError as err:
         record["error"] = _one_line(f"invalid configuration: {err}")
-    except Exception as err:  # noqa: BLE001: a case that raises is a row with its error; the batch goes on
+    except Exception as err:  # noqa: BLE001 - a case that raises is a row with its error; the batch goes on
         record["error"] = _one_line(f"{type(err).__name__}: {err}")
         record["traceback"] = traceback.format_exc()
     record["wall_s"] = time.perf_counter() - t0
@@ -152,7 +152,7 @@ def _warm_up() -> None:
         finally:
             NUMBA.forced = forced
         provenance()  # its versions and git commit, once for every worker forked from here
-    except Exception:  # noqa: BLE001: only a warm-up; the case itself reports any real problem
+    except Exception:  # noqa: BLE001 - only a warm-up; the case itself reports any real problem
         pass
 
 

@@ -119,7 +119,7 @@ def _import_module(module_name: str, type_name: str, dirs: Iterable[Path], key: 
             where = ", ".join(["sys.path", *(str(d) for d in dirs)])
             raise _fail(key, type_name, f"no module named {err.name!r} (searched {where})") from None
         raise _fail(key, type_name, f"importing {module_name!r} raised ModuleNotFoundError: {err}") from None
-    except Exception as err:  # noqa: BLE001: the user's module failed to import: one line, not a traceback
+    except Exception as err:  # noqa: BLE001 - the user's module failed to import: one line, not a traceback
         raise _fail(key, type_name, f"importing {module_name!r} raised {type(err).__name__}: {err}") from None
 
 
@@ -181,7 +181,7 @@ def _resolve(type_name: str, dirs: tuple[Path, ...], key: str) -> _Spec:
         if ep is not None:
             try:
                 obj = ep.load()
-            except Exception as err:  # noqa: BLE001: an installed plugin that does not load: one line
+            except Exception as err:  # noqa: BLE001 - an installed plugin that does not load: one line
                 raise _fail(key, type_name, f"entry point {ep.value!r} raised {type(err).__name__}: {err}") from None
         elif type_name in CONTROLLER_TYPES:  # a source checkout on PYTHONPATH has no install metadata
             obj = importlib.import_module(f"{__name__}.{type_name}")
@@ -268,7 +268,7 @@ def controller_config_from_mapping(data: Any, prefix: str = "controller", *, bas
         return from_mapping(spec.config_cls, data, prefix)
     except ConfigError:
         raise
-    except Exception as err:  # noqa: BLE001: the user's Config or validate() raised: one line (tsfnn.require names a key)
+    except Exception as err:  # noqa: BLE001 - the user's Config or validate() raised: one line (tsfnn.require names a key)
         raise ConfigError(prefix, f"{type_name}: {type(err).__name__}: {err}") from None
 
 
@@ -299,7 +299,7 @@ def build_controller(config, plant, control_period: float) -> Controller:
         controller = spec.factory(params, plant, control_period)
     except ConfigError:
         raise
-    except Exception as err:  # noqa: BLE001: the user's constructor: one line naming the type and the cause
+    except Exception as err:  # noqa: BLE001 - the user's constructor: one line naming the type and the cause
         raise _fail("controller.type", spec.type_name, f"the constructor raised {type(err).__name__}: {err}") from None
     if not callable(getattr(controller, "compute", None)):
         raise _fail("controller.type", spec.type_name, "the built object has no compute(t, x, u_prev) method")
