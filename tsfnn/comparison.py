@@ -262,6 +262,20 @@ def _eye(n: int, spacing: float = LANE_SPACING_M) -> tuple[list[float], list[flo
     return [0.55 * d, mid - 0.85 * d, 0.35 + 0.35 * d], [0.0, mid, 0.35]
 
 
+def _scene(n: int, spacing: float = LANE_SPACING_M):
+    """The 3D view of ``n`` cars side by side across the lane (:func:`_eye`), on a light background."""
+    import rerun.blueprint as rrb
+
+    eye, target = _eye(n, spacing)
+    return rrb.Spatial3DView(
+        name="the cars side by side",
+        origin="/cases",
+        eye_controls=rrb.EyeControls3D(position=eye, look_target=target, eye_up=[0.0, 0.0, 1.0]),
+        line_grid=rrb.LineGrid3D(visible=False),
+        background=(222, 226, 232),
+    )
+
+
 def build_comparison_blueprint(cases: list[CaseRun]):
     """The 3D view of the cars side by side over the event log, beside Figs. 4-7 with every case overlaid; a tab
     with the other signals overlaid. The references r_1 = r_3 = 0 are left out of Figs. 4-5 (each case has them in
@@ -282,14 +296,7 @@ def build_comparison_blueprint(cases: list[CaseRun]):
         )
         for key, name, _ in _FIG_PLOTS
     ]
-    eye, target = _eye(len(cases))
-    scene = rrb.Spatial3DView(
-        name="the cars side by side",
-        origin="/cases",
-        eye_controls=rrb.EyeControls3D(position=eye, look_target=target, eye_up=[0.0, 0.0, 1.0]),
-        line_grid=rrb.LineGrid3D(visible=False),
-        background=(222, 226, 232),
-    )
+    scene = _scene(len(cases))
     left = rrb.Vertical(scene, rrb.TextLogView(name="events", origin="/events"), row_shares=[4, 1])
     # Figs. 4-7 two by two rather than stacked: taller plots, whose legends have room for every case.
     main = rrb.Horizontal(left, rrb.Grid(*figs, grid_columns=2), column_shares=[1, 1], name="compare (Figs. 4-7)")
@@ -341,14 +348,7 @@ def _vehicle_comparison_blueprint(cases: list[CaseRun], corners: tuple[str, ...]
         for key, title, path in rows
         for c in corners
     ]
-    eye, target = _eye(len(cases), _lane_spacing(cases))
-    scene = rrb.Spatial3DView(
-        name="the cars side by side",
-        origin="/cases",
-        eye_controls=rrb.EyeControls3D(position=eye, look_target=target, eye_up=[0.0, 0.0, 1.0]),
-        line_grid=rrb.LineGrid3D(visible=False),
-        background=(222, 226, 232),
-    )
+    scene = _scene(len(cases), _lane_spacing(cases))
     body = [("z", "heave z (m)"), ("theta", "pitch theta (rad)")] + (
         [("phi", "roll phi (rad)")] if len(corners) == 4 else []
     )
