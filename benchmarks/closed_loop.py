@@ -22,7 +22,7 @@ from __future__ import annotations
 import argparse
 import gc
 import os
-import resource
+import subprocess
 import sys
 import tempfile
 import time
@@ -246,14 +246,29 @@ def _memory(durations) -> None:
             f"peak / trajectory {peak / tb:.2f}, peak - trajectory {(peak - tb) / 1e6:6.2f} MB"
         )
         del traj
-    cfg = load_experiment(PAPER, ["sim.duration=80"])
-    rss = []
-    for _ in range(3):
-        traj = simulate(cfg)
-        del traj
-        gc.collect()
-        rss.append(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
-    print("  peak RSS after each of three 80 s runs: " + ", ".join(f"{r:.0f} MB" for r in rss))
+    # In a process of its own: ru_maxrss is the peak over the process's life, and this one's earlier rows (glibc
+    # keeps freed large blocks in its heap) would set it.
+    rss = subprocess.run(
+        [sys.executable, "-c", _RSS_PROCESS, str(PAPER)],
+        check=True,
+        capture_output=True,
+        text=True,
+        cwd=PAPER.parents[1],
+    ).stdout.split()
+    print("  peak RSS of a fresh process after each of three 80 s runs: " + ", ".join(f"{r} MB" for r in rss))
+
+
+_RSS_PROCESS = """
+import gc, resource, sys
+from tsfnn.config import load_experiment
+from tsfnn.sim import simulate
+cfg = load_experiment(sys.argv[1], ["sim.duration=80"])
+for _ in range(3):
+    traj = simulate(cfg)
+    del traj
+    gc.collect()
+    print(f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f}")
+"""
 
 
 def _reference() -> None:
