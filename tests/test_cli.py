@@ -89,6 +89,25 @@ def test_divergence_exits_3_names_the_time_and_keeps_the_rows(tmp_path):
     assert json.loads((out / "run.json").read_text())["status"] == "diverged"
 
 
+def test_mujocos_own_warning_output_stays_out_of_the_users_folder_and_output(tmp_path):
+    """MuJoCo would print its warning on stdout and append it to MUJOCO_LOG.TXT in the working directory; tsfnn
+    reports it itself (the divergence's message, run.json), for a run and for a batch's cases."""
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        '[sim]\nduration = 0.5\ndivergence_limit = 1e300\n[controller]\ntype = "passive"\n'
+        "[[faults]]\ntime = 0.1\nK_t_factor = 1e15\n"  # MuJoCo's acceleration check fires: mjWARN_BADQACC
+    )
+    r = tsfnn("run", str(bad), "--out", str(tmp_path / "run"), "--no-record", "--no-figures", "--quiet", cwd=tmp_path)
+    assert r.returncode == 3 and "mjWARN_BADQACC" in r.stderr, r.stderr
+    assert "WARNING" not in r.stdout + r.stderr, r.stdout + r.stderr
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["mujoco_warnings"] == {"mjWARN_BADQACC": 1}
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(f'base = "{bad.as_posix()}"\nseeds = [0, 1]\nseed_keys = ["sim.seed"]\n')
+    r = tsfnn("batch", str(sweep), "--out", str(tmp_path / "batch"), "--workers", "1", "--quiet", cwd=tmp_path)
+    assert r.returncode == 4 and "WARNING" not in r.stdout + r.stderr, r.stdout + r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml", "batch", "run", "sweep.toml"]
+
+
 def test_non_ideal_plant_extends_the_columns_after_the_contract(tmp_path):
     out = tmp_path / "meas"
     r = tsfnn(

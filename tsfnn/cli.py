@@ -170,9 +170,12 @@ def _cmd_run(args) -> int:
     changed = changed_controller_source(args.experiment, config)
     if changed:
         print(f"tsfnn: warning: controller.type = {config.controller.TYPE}: {changed}", file=sys.stderr)
+    from .plant import quiet_mujoco_log
     from .progress import Progress
     from .runfolder import write_run
     from .sim import simulate
+
+    quiet_mujoco_log()
 
     duration = config.sim.duration
     # The clock starts at the first report, after the set-up: a first-run compile is not simulation time.

@@ -54,7 +54,7 @@ import numpy as np
 from .config import ActuatorConfig, PlantConfig, SimConfig, SuspensionConfig, TireConfig
 from .reference import input_matrix, road_matrix, state_matrix
 
-__all__ = ["QuarterCar", "MODEL_PATH", "COEFFICIENTS", "IMPEDANCE"]
+__all__ = ["QuarterCar", "MODEL_PATH", "COEFFICIENTS", "IMPEDANCE", "quiet_mujoco_log"]
 
 MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "quarter_car.xml"
 
@@ -66,6 +66,19 @@ COEFFICIENTS = ("K_a", "C_a", "K_t", "C_t")
 IMPEDANCE = 1e-4
 #: Mass of the road body in the MJCF (kg); it enters the contact's effective mass.
 _ROAD_MASS = 1e9
+
+
+def quiet_mujoco_log() -> None:
+    """Turn MuJoCo's own warning output off in this process: its line on stdout and its MUJOCO_LOG.TXT appended in the
+    working directory (a stray file in the user's folder, or a Ray worker's). tsfnn reports every warning itself
+    (the divergence's message, ``mujoco_warnings`` in run.json); MuJoCo still counts them in ``data.warning``, which
+    is what tsfnn reads. Called by the processes tsfnn runs for its own commands (``tsfnn run``, a batch's cases),
+    never on import: a program that uses tsfnn as a library keeps MuJoCo's logging as it set it."""
+    log = mujoco.MjLogConfig.get()
+    log.logto_file = False
+    log.logto_console = False
+    log.set()
+
 
 _INTEGRATORS = {
     "Euler": mujoco.mjtIntegrator.mjINT_EULER,

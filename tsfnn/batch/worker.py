@@ -89,8 +89,10 @@ def run_case(
     config = None
     try:
         from ..metrics import compute_metrics
+        from ..plant import quiet_mujoco_log
         from ..sim import simulate
 
+        quiet_mujoco_log()  # this process runs tsfnn's cases: no MUJOCO_LOG.TXT in its working directory
         config = experiment_from_mapping(mapping)
         watch = None if case_timeout_s is None else _timeout_watch(t0, case_timeout_s, config.sim.duration)
         traj = simulate(config, progress=watch)  # a divergence comes with its hint (diagnostics.diagnose)
