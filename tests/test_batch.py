@@ -101,6 +101,31 @@ def test_sweep_expands_cases_grid_case_grids_and_seeds(tmp_path):
     assert "controller.c_sky" in sweep.override_keys and "sim.seed" in sweep.override_keys
 
 
+def test_default_seed_keys_seed_the_road_only_where_it_has_a_seed(tmp_path):
+    """seeds without seed_keys set sim.seed, and road.seed where the case's road is an ISO 8608 one: on a bump road
+    road.seed is no key (an error if named), so the replicates do not pretend to differ in their road."""
+    path = write_sweep(
+        tmp_path,
+        """
+        seeds = [3, 4]
+        [[cases]]
+        name = "bump"
+        [[cases]]
+        name = "iso"
+        road = { type = "iso8608", road_class = "B" }
+    """,
+    )
+    sweep = load_sweep(path)
+    by = {(c.label, c.config.sim.seed): c for c in sweep.cases}
+    assert sorted(by) == [("bump", 3), ("bump", 4), ("iso", 3), ("iso", 4)]
+    assert "road.seed" not in by["bump", 3].overrides and by["bump", 4].overrides["sim.seed"] == 4
+    assert by["iso", 4].overrides["road.seed"] == 4 and by["iso", 4].config.road.seed == 4
+    named = write_sweep(tmp_path, 'seeds = [3, 4]\nseed_keys = ["sim.seed", "road.seed"]\n')
+    with pytest.raises(ConfigError) as err:
+        load_sweep(named)
+    assert err.value.key == "road.seed" and "is not used by a 'bump' road" in str(err.value)
+
+
 def test_a_controller_type_change_starts_its_table_afresh(tmp_path):
     base = BASE.replace('type = "passive"', 'type = "skyhook"\nc_sky = 1234.0')
     path = write_sweep(

@@ -247,6 +247,29 @@ def test_bad_values_name_the_key(mapping, key):
     assert str(err.value).startswith(f"{key}: ")
 
 
+@pytest.mark.parametrize(
+    "road, key",
+    [
+        ({"amplitude": 0.01}, "road.amplitude"),  # no type: a flat road, which would have dropped it
+        ({"type": "bump", "seed": 3}, "road.seed"),
+        ({"type": "sine", "height": 0.02}, "road.height"),
+        ({"type": "sequence", "seed": 1, "segments": [{"type": "bump"}]}, "road.seed"),
+        (
+            {"type": "sequence", "segments": [{"type": "bump"}, {"type": "pothole", "road_class": "D"}]},
+            "road.segments.1.road_class",
+        ),
+    ],
+)
+def test_a_key_the_road_type_does_not_use_is_an_error_naming_it(road, key):
+    with pytest.raises(ConfigError) as err:
+        experiment_from_mapping({"road": road, "controller": {"type": "passive"}})
+    assert err.value.key == key and "is not used by a" in str(err.value), str(err.value)
+    # the keys a type uses, and a segment's inherited speed, are fine
+    experiment_from_mapping(
+        {"road": {"type": "sequence", "speed": 15.0, "segments": [{"type": "bump"}, {"type": "flat"}]}}
+    )
+
+
 def test_unknown_key_suggests_the_nearest():
     with pytest.raises(ConfigError, match=r"did you mean 'road_class'"):
         road_config_from_mapping({"type": "iso8608", "roadclass": "C"})

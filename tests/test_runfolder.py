@@ -189,8 +189,6 @@ def test_provenance_is_ignored_on_input():
 def test_resolved_road_tables_hold_only_the_keys_their_type_uses(road, keys):
     resolved = tomllib.loads(dumps_toml(to_mapping(experiment_from_mapping({"road": road}))))["road"]
     assert set(resolved) == keys
-    # A key of another type means nothing: the configs are equal, hash alike, and a batch's case rebuilds the same.
-    assert experiment_from_mapping({"road": {"type": "flat", "amplitude": 0.5}}) == experiment_from_mapping({})
     seq = to_mapping(load_experiment(PAPER))["road"]
     assert set(seq) == {"type", "speed", "segments"} and "amplitude" not in seq["segments"][0]
 

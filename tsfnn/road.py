@@ -287,6 +287,7 @@ def road_config_from_mapping(data: dict, prefix: str = "road", *, inherited_spee
     if not isinstance(data, dict):
         raise ConfigError(prefix, f"must be a table, got {data!r}")
     data = dict(data)
+    given = [k for k in data if k != "type"]
     if inherited_speed is not None and "speed" not in data:
         data["speed"] = inherited_speed
     segments = data.pop("segments", None)
@@ -299,7 +300,15 @@ def road_config_from_mapping(data: dict, prefix: str = "road", *, inherited_spee
         data["segments"] = tuple(
             road_config_from_mapping(s, f"{prefix}.segments.{i}", inherited_speed=speed) for i, s in enumerate(segments)
         )
-    return from_mapping(RoadConfig, data, prefix)
+    road = from_mapping(RoadConfig, data, prefix)
+    # A key the type does not use would be dropped without a word (a seed on a bump road: replicates that are all
+    # the same; an amplitude without a type: a flat road), so it is an error, as a parameter a controller lacks.
+    used = road.resolved_keys()
+    for key in given:
+        if key not in used:
+            reason = f"is not used by a {road.type!r} road (its keys: {', '.join(used)}); set {prefix}.type"
+            raise ConfigError(f"{prefix}.{key}", reason)
+    return road
 
 
 class Road:

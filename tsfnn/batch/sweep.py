@@ -14,9 +14,22 @@ from typing import Any, Iterable
 
 from ..config import ConfigError, ExperimentConfig, apply_overrides, experiment_from_mapping, read_toml, to_mapping
 from ..configtools import config_hash
+from ..road import RoadConfig
 
 #: The keys one value of ``seeds`` sets, unless the sweep says ``seed_keys``.
 DEFAULT_SEED_KEYS = ("sim.seed", "road.seed")
+
+
+def _default_seed_keys(base_mapping: dict, layers: list[tuple[str, Any]]) -> tuple[str, ...]:
+    """DEFAULT_SEED_KEYS for one case: ``road.seed`` only where the case's road has a seed (an ISO 8608 road), as a
+    key the road does not use is an error."""
+    try:
+        road = apply_overrides(base_mapping, layers).get("road") or {}
+        uses_seed = "seed" in RoadConfig(type=road.get("type", RoadConfig.type)).resolved_keys()
+    except (ConfigError, KeyError, TypeError, AttributeError):  # a bad road: the case's own validation names it
+        return DEFAULT_SEED_KEYS
+    return DEFAULT_SEED_KEYS if uses_seed else tuple(k for k in DEFAULT_SEED_KEYS if k != "road.seed")
+
 
 #: Sweep-file keys.
 #: Cases in one sweep at most: each is validated before anything runs (about 1 ms each), and a typo such as
@@ -260,7 +273,8 @@ def sweep_from_mapping(data: dict[str, Any], base_dir: Path, *, path: Path | Non
                 for seed in seeds if seeds is not None else [None]:
                     layers = set_overrides + gpoint + own + opoint
                     if seed is not None:
-                        layers = layers + [(k, seed) for k in seed_keys]
+                        keys = seed_keys if "seed_keys" in data else _default_seed_keys(base_mapping, layers)
+                        layers = layers + [(k, seed) for k in keys]
                     overrides: dict[str, Any] = {}
                     for k, v in layers:  # a later layer wins; keep the key in its first position
                         overrides[k] = v
