@@ -692,6 +692,61 @@ def test_report_averages_the_seeds_inside_a_table_valued_key(tmp_path):
     assert _short_labels(sorted(key[1] for key in s["groups"])) == ["iso8608, road_class=C", "iso8608, road_class=D"]
 
 
+def test_after_a_resume_with_another_sweep_the_results_are_that_sweeps(tmp_path):
+    """The folder keeps the first sweep's case files; the table, the report and read_results hold the second's."""
+    from tsfnn.batch.results import read_results
+    from tsfnn.report import write_report
+
+    out = tmp_path / "out"
+    run_batch(load_sweep(write_sweep(tmp_path, '[grid]\n"sim.divergence_limit" = [10.0, 11.0]\n')), out, progress=False)
+    again = load_sweep(write_sweep(tmp_path, '[grid]\n"sim.divergence_limit" = [12.0]\n'))
+    run_batch(again, out, resume=True, progress=False)
+    assert len(list((out / "cases").glob("*.json"))) == 3
+    assert read_results(out).column("sim.divergence_limit").to_pylist() == [12.0]
+    (out / "results.parquet").unlink()  # rebuilt from the case files: this sweep's only
+    assert read_results(out).column("case_id").to_pylist() == [again.cases[0].case_id]
+    assert "cases: 1 finished of 1" in write_report(out).read_text()
+    from tsfnn.comparison import batch_cases
+
+    assert len(batch_cases(out)[1]) == 1  # the comparison's notes: this sweep's one case (nothing kept)
+
+
+def test_a_finished_case_reaches_the_table_at_the_next_tick(tmp_path, monkeypatch):
+    """At most once a second, and at most a second behind: a row does not wait for the next case to finish."""
+    from tsfnn.batch import run as batch_run
+    from tsfnn.progress import Progress
+
+    sweep = load_sweep(write_sweep(tmp_path, '[grid]\n"sim.divergence_limit" = [10.0, 11.0]\n'))
+    out = tmp_path / "out"
+    clock = [100.0]
+    monkeypatch.setattr(batch_run.time, "perf_counter", lambda: clock[0])
+    plan = batch_run._plan(sweep, out, "local", 1, None, False, None, None, "forkserver")
+    folder = batch_run._BatchFolder(plan, {}, Progress("batch", len(sweep), unit="cases", enabled=False))
+    folder.open()  # the empty table, at 100 s
+    case = sweep.cases[0]
+    clock[0] = 100.5
+    folder.on_record(case, run_case(case.case_id, case.mapping))  # 0.5 s after the last rewrite: not yet
+    assert pq.read_table(out / "results.parquet").num_rows == 0
+    clock[0] = 101.6
+    folder.tick()  # the engines tick about once a second while the other case runs
+    assert pq.read_table(out / "results.parquet").column("case_id").to_pylist() == [case.case_id]
+
+
+@pytest.mark.parametrize("broken", ["case file", "results.parquet"])
+def test_report_of_a_folder_with_a_broken_file_is_one_line(tmp_path, capsys, broken):
+    out = tmp_path / "out"
+    run_batch(load_sweep(write_sweep(tmp_path, '[grid]\n"sim.divergence_limit" = [10.0]\n')), out, progress=False)
+    if broken == "case file":  # and no table: the report rebuilds it from the case files
+        (out / "results.parquet").unlink()
+        (path,) = (out / "cases").glob("*.json")
+    else:
+        path = out / "results.parquet"
+    path.write_text("{ not what it should be")
+    assert cli_main(["report", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and path.name in err[0] and "Traceback" not in err[0], err
+
+
 def test_resume_runs_error_cases_again_and_keeps_diverged_ones(tmp_path):
     path = write_sweep(tmp_path, '[grid]\n"sim.divergence_limit" = [0.001, 10.0, 11.0]\n')
     out = tmp_path / "out"

@@ -155,15 +155,15 @@ def batch_cases(out_dir: str | Path) -> tuple[list[CaseRun], list[str]]:
             records.append(json.loads(f.read_text()))
         except (OSError, ValueError) as err:
             raise ConfigError(str(f), f"unreadable case record: {err}") from None
-    order = {r["case_id"]: i for i, r in enumerate(records)}
     try:
         from .batch import read_results
 
         ids = read_results(out_dir).column("case_id").to_pylist()
-        order = {cid: i for i, cid in enumerate(ids)} | {c: len(ids) + i for c, i in order.items() if c not in ids}
     except ConfigError:
         pass
-    records.sort(key=lambda r: order.get(r["case_id"], 0))
+    else:  # the batch's cases in its table's order (a resume with another sweep leaves the old one's case files)
+        order = {cid: i for i, cid in enumerate(ids)}
+        records = sorted((r for r in records if r["case_id"] in order), key=lambda r: order[r["case_id"]])
     kept, notes = [], []
     for r in records:
         folder = cases_dir / r["case_id"]

@@ -140,25 +140,48 @@ def _write_results(path: Path, rows, override_keys, seed_keys) -> None:
 def read_results(out_dir: str | Path):
     """The results table of a batch folder as a pyarrow Table.
 
-    Read from ``results.parquet``, or rebuilt from ``cases/*.json`` when that is missing or older than a case file
-    (a batch killed between a case file and the next rewrite of the table).
+    Read from ``results.parquet``, or rebuilt from ``cases/*.json`` when that is missing or lacks a case of the
+    folder's sweep that has its case file (a batch killed between a case file and the next rewrite of the table).
+    Only the cases of the sweep in ``sweep.resolved.toml`` count: after a ``--resume`` with a changed sweep the
+    folder still holds the old sweep's case files, which are not this batch's results.
     """
+    import tomllib
+
     import pyarrow.parquet as pq
 
     out_dir = Path(out_dir)
     results = out_dir / "results.parquet"
     case_files = sorted((out_dir / "cases").glob("*.json"))
+    resolved = out_dir / "sweep.resolved.toml"
+    if resolved.is_file():
+        try:
+            ids = {c["id"] for c in tomllib.loads(resolved.read_text()).get("case", [])}
+        except (tomllib.TOMLDecodeError, KeyError, TypeError) as err:
+            raise ConfigError(str(resolved), f"not a batch's sweep.resolved.toml ({err})") from None
+        case_files = [f for f in case_files if f.stem in ids]
     if results.is_file():
-        table = pq.read_table(results)
-        if table.num_rows >= len(case_files):
+        table = _read(pq.read_table, results, "not a Parquet results table")
+        if {f.stem for f in case_files} <= set(table.column("case_id").to_pylist()):
             return table
     if not case_files and not results.is_file():
         raise ConfigError(str(out_dir), "no results.parquet and no cases/*.json: not a batch folder")
     rows, keys, seed_keys = [], {}, []
     for f in case_files:
-        rec = json.loads(f.read_text())
+        rec = _read(lambda path: json.loads(path.read_text()), f, "not a tsfnn case file")
+        if not isinstance(rec, dict) or "row" not in rec:
+            raise ConfigError(str(f), "not a tsfnn case file (no row)")
         rows.append(rec["row"])
         for k in rec.get("overrides", {}):
             keys.setdefault(k, None)
         seed_keys = rec.get("seed_keys", seed_keys)
     return _table(rows, keys, seed_keys)
+
+
+def _read(reader, path: Path, what: str):
+    """``reader(path)``, a file that cannot be read as one line naming it (ConfigError, exit 2)."""
+    import pyarrow as pa
+
+    try:
+        return reader(path)
+    except (OSError, ValueError, pa.ArrowException) as err:  # JSONDecodeError is a ValueError
+        raise ConfigError(str(path), f"{what} ({' '.join(str(err).split())[:200]})") from None

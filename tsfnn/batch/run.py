@@ -253,6 +253,7 @@ class _BatchFolder:
         self.order = {c.case_id: i for i, c in enumerate(self.sweep.cases)}
         self.done = self.failed = 0
         self.last_flush = -math.inf
+        self.dirty = False  # a row not yet in the table
         self.driver_provenance = provenance()
         self.warned: set[str] = set()
 
@@ -300,6 +301,7 @@ class _BatchFolder:
         ordered = sorted(self.rows.values(), key=lambda r: self.order[r["case_id"]])
         _write_results(self.plan.results_path, ordered, self.sweep.override_keys, self.sweep.seed_keys)
         self.last_flush = time.perf_counter()
+        self.dirty = False
 
     def on_record(self, case: Case, record: dict[str, Any]) -> None:
         """A finished case: its artefacts, then its case file (the record of truth, written last), then its row."""
@@ -315,11 +317,14 @@ class _BatchFolder:
         if record["status"] != "ok":
             self.failed += 1
         self._warn_on_version_mismatch(record.get("provenance") or {})
-        if time.perf_counter() - self.last_flush >= 1.0:
-            self.flush()
+        self.dirty = True
         self.tick()
 
     def tick(self) -> None:
+        # the table at most once a second, and at most a second behind: a row waits for the next tick, not for the
+        # next case to finish (which may take hours)
+        if self.dirty and time.perf_counter() - self.last_flush >= 1.0:
+            self.flush()
         skipped = len(self.rows) - self.done
         self.progress.note(f"{self.failed} failed" + (f", {skipped} skipped" if skipped else ""))
         self.progress.update(len(self.rows))
