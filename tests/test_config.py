@@ -52,6 +52,18 @@ def test_setting_a_type_starts_its_table_afresh():
     assert same["controller"]["force"] == 5.0
 
 
+def test_a_table_that_leaves_its_type_to_the_default_starts_afresh_too(tmp_path):
+    """A [controller] without a type is the T-S FNN: --set controller.type drops its parameters as well."""
+    path = tmp_path / "exp.toml"
+    path.write_text("[controller]\neta = 0.002\n")
+    assert load_experiment(path).controller.eta == 0.002
+    assert load_experiment(path, ['controller.type="lqr"']).controller.TYPE == "lqr"
+    assert load_experiment(path, ['controller.type="tsfnn"']).controller.eta == 0.002  # the same type: kept
+    from tsfnn import api
+
+    assert api.load_experiment(path, {"controller.type": "passive"}).controller.TYPE == "passive"
+
+
 def test_a_table_value_is_copied_not_shared():
     # A sweep's grid value is one object for all its cases; a later key (a seed) must not write into it.
     road = {"type": "iso8608", "road_class": "C"}

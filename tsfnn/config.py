@@ -18,9 +18,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from . import configtools
 from .configtools import (
     ConfigError,
-    apply_overrides,
     coerce,
     config_hash,
     dumps_toml,
@@ -589,6 +589,16 @@ def cut_off(config: ExperimentConfig) -> list[str]:
     out = [f"road {label} at {t:g} s" for t, label in config.road.events(ends=False) if t >= end]
     out += [f"faults.{i} at {f.time:g} s" for i, f in enumerate(config.faults) if f.time >= end]
     return out
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[tuple[str, Any]]) -> dict[str, Any]:
+    """:func:`tsfnn.configtools.apply_overrides` with the experiment's default types: a controller table that names
+    no type is the T-S FNN's, a road table the flat road's, so setting another type starts it afresh as well."""
+    from .controllers import DEFAULT_TYPE
+    from .road import RoadConfig
+
+    defaults = {"controller": DEFAULT_TYPE, "road": RoadConfig.type, "road.segments.*": RoadConfig.type}
+    return configtools.apply_overrides(data, overrides, defaults)
 
 
 def load_experiment(path: str | Path, overrides: list[str] | None = None) -> ExperimentConfig:

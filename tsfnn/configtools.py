@@ -242,13 +242,17 @@ def parse_overrides(items: list[str]) -> list[tuple[str, Any]]:
     return out
 
 
-def apply_overrides(data: dict[str, Any], overrides: list[tuple[str, Any]]) -> dict[str, Any]:
+def apply_overrides(
+    data: dict[str, Any], overrides: list[tuple[str, Any]], default_types: dict[str, str] | None = None
+) -> dict[str, Any]:
     """Return a deep copy of ``data`` with each dotted key set. Integers index lists (``faults.0.time``).
 
     Setting a table's ``type`` to a different value starts that table afresh: ``--set controller.type="lqr"`` on
     a file whose controller is the T-S FNN drops the T-S FNN's parameters (they mean nothing to LQR) and the LQR
     defaults apply; likewise ``road.type``. ``type`` overrides are applied before the other overrides, so
-    ``--set controller.k=5 --set controller.type="tsfnn"`` keeps k.
+    ``--set controller.k=5 --set controller.type="tsfnn"`` keeps k. ``default_types``: the type of a table that
+    names none, by its dotted path (``*`` for a list index: ``"road.segments.*"``), so that a table which leaves
+    its type to the default starts afresh too.
     """
     import copy
 
@@ -276,8 +280,10 @@ def apply_overrides(data: dict[str, Any], overrides: list[tuple[str, Any]]) -> d
         # A copy: a table or array value must not be shared with the caller (a later key such as road.seed would
         # write into it; a sweep's grid value is one object for all its cases).
         value = copy.deepcopy(value)
-        if last == "type" and isinstance(node, dict) and node.get("type", value) != value:
-            node.clear()
+        if last == "type" and isinstance(node, dict):
+            table = ".".join("*" if p.isdigit() else p for p in parts[:-1])
+            if node.get("type", (default_types or {}).get(table, value)) != value:
+                node.clear()
         if isinstance(node, list):
             if not last.isdigit() or int(last) >= len(node):
                 raise ConfigError(key, f"no list item {last!r} (the list has {len(node)} items)")

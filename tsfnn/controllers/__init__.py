@@ -38,6 +38,7 @@ from .base import Controller
 __all__ = [
     "Controller",
     "CONTROLLER_TYPES",
+    "DEFAULT_TYPE",
     "ENTRY_POINT_GROUP",
     "build_controller",
     "controller_config_from_mapping",
@@ -55,6 +56,8 @@ __all__ = [
 ENTRY_POINT_GROUP = "tsfnn.controllers"
 #: The built-in types, each registered in pyproject.toml as ``<type> = "tsfnn.controllers.<type>"``.
 CONTROLLER_TYPES = ("tsfnn", "passive", "skyhook", "lqr", "backstepping", "constant", "mpc", "hinf")
+#: The type of a ``[controller]`` table that names none: the paper's.
+DEFAULT_TYPE = "tsfnn"
 
 
 # --------------------------------------------------------------------------------------------- resolution
@@ -249,7 +252,7 @@ def controller_config_from_mapping(data: Any, prefix: str = "controller", *, bas
     if not isinstance(data, dict):
         raise ConfigError(prefix, f"must be a table, got {data!r}")
     data = dict(data)
-    type_name = data.pop("type", "tsfnn")
+    type_name = data.pop("type", DEFAULT_TYPE)
     if not isinstance(type_name, str) or not type_name.strip():
         raise ConfigError(
             f"{prefix}.type", f'must be a controller name or "package.module:ClassName", got {type_name!r}'
