@@ -126,6 +126,27 @@ def test_default_seed_keys_seed_the_road_only_where_it_has_a_seed(tmp_path):
     assert err.value.key == "road.seed" and "is not used by a 'bump' road" in str(err.value)
 
 
+def test_a_table_in_a_case_sets_its_keys_and_a_grid_value_sets_the_whole_table(tmp_path):
+    """TOML reads a case's inline table as its dotted keys (docs/batches.md); a grid's table value replaces."""
+    base = BASE.replace('type = "passive"', 'type = "constant"\nforce = 5.0')
+    path = write_sweep(
+        tmp_path,
+        """
+        [[cases]]
+        name = "case"
+        controller = { type = "constant", start = 0.2 }
+        [[cases]]
+        name = "grid"
+        [cases.grid]
+        controller = [{ type = "constant", start = 0.2 }]
+    """,
+        base=base,
+    )
+    by = {c.label: c.config.controller for c in load_sweep(path).cases}
+    assert (by["case"].force, by["grid"].force) == (5.0, 0.0)  # kept from the base / the type's default
+    assert by["case"].start == by["grid"].start == 0.2
+
+
 def test_a_controller_type_change_starts_its_table_afresh(tmp_path):
     base = BASE.replace('type = "passive"', 'type = "skyhook"\nc_sky = 1234.0')
     path = write_sweep(
