@@ -157,6 +157,18 @@ BAD = {
         "controller.c_ground",
         "must be >= 0 N s/m",
     ),
+    "a Python keyword as a parameter of a class without Config": (
+        'type = "m:X"\nlambda = 2.0',
+        "class X:\n    def __init__(self, p, plant, T): pass\n    def compute(self, t, x, u): return 0.0",
+        "controller.lambda",
+        "not a Python keyword",
+    ),
+    "a non-finite parameter of a class without Config": (
+        'type = "m:X"\ngains = [1.0, nan]',
+        "class X:\n    def __init__(self, p, plant, T): pass\n    def compute(self, t, x, u): return 0.0",
+        "controller.gains",
+        "must be finite, got [1.0, nan]",
+    ),
     "constructor raises": (
         'type = "m:X"',
         "class X:\n    def __init__(self, p, plant, T): raise ValueError('no')\n"

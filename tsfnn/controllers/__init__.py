@@ -27,6 +27,8 @@ import importlib
 import importlib.metadata
 import importlib.util
 import inspect
+import keyword
+import math
 import sys
 import types
 from pathlib import Path
@@ -153,6 +155,17 @@ def _config_subclass(config_cls: type, type_name: str) -> type:
     return type(config_cls.__name__, (config_cls,), {"TYPE": type_name, "__reduce__": _reduce_config})
 
 
+def _finite(value: Any) -> bool:
+    """No NaN or infinity in ``value`` (a number, or a table or array of them)."""
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, dict):
+        return all(_finite(v) for v in value.values())
+    if isinstance(value, (list, tuple)):
+        return all(_finite(v) for v in value)
+    return True
+
+
 @functools.cache
 def _mapping_config(type_name: str, keys: tuple[str, ...]) -> type:
     """A frozen dataclass of exactly ``keys`` (values as read from TOML) for a controller class without Config."""
@@ -263,9 +276,11 @@ def controller_config_from_mapping(data: Any, prefix: str = "controller", *, bas
     except ConfigError as err:
         raise ConfigError(f"{prefix}.type" if err.key == "controller.type" else err.key, err.reason) from None
     if spec.mapping_params:
-        for key in data:
-            if not key.isidentifier():
-                raise ConfigError(f"{prefix}.{key}", "must be a name (letters, digits, _)")
+        for key, value in data.items():
+            if not key.isidentifier() or keyword.iskeyword(key):
+                raise ConfigError(f"{prefix}.{key}", "must be a name (letters, digits, _) that is not a Python keyword")
+            if not _finite(value):  # as every number of tsfnn's own sections; a batch's case files are JSON
+                raise ConfigError(f"{prefix}.{key}", f"must be finite, got {value!r}")
         return _mapping_config(type_name, tuple(data))(**data)
     try:
         return from_mapping(spec.config_cls, data, prefix)
