@@ -214,7 +214,7 @@ def read_toml(path: Path) -> dict[str, Any]:
         text = path.read_text()
     except FileNotFoundError:
         raise ConfigError(str(path), "file not found") from None
-    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as err:
+    except (OSError, UnicodeDecodeError) as err:  # a folder, no permission, a file as a folder on the path, ...
         raise ConfigError(str(path), f"cannot read: {err.__class__.__name__}") from None
     try:
         return tomllib.loads(text)
