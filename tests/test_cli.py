@@ -63,6 +63,19 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(tmp_path):
     assert not out.exists()
 
 
+def test_a_design_that_fails_for_extreme_parameters_is_one_line_exit_2(tmp_path):
+    """Valid values whose numerical design fails (LQR's weights overflow; H-infinity's eigenvalues do not converge)."""
+    out = tmp_path / "never"
+    for sets, words in (
+        (["controller.type=lqr", "controller.a_max=1e-200"], "controller: 'lqr': the design failed"),
+        (["controller.type=hinf", "controller.road_weight=1e-300"], "controller: 'hinf': the design failed"),
+    ):
+        r = tsfnn("run", str(PAPER), "--out", str(out), "--quiet", *(a for k in sets for a in ("--set", k)))
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(lines) == 1 and words in lines[0], r.stderr
+    assert not out.exists()
+
+
 def test_divergence_exits_3_names_the_time_and_keeps_the_rows(tmp_path):
     out = tmp_path / "div"
     r = tsfnn(

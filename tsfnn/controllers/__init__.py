@@ -31,6 +31,7 @@ import keyword
 import math
 import sys
 import types
+import warnings
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
@@ -308,7 +309,22 @@ def build_controller(config, plant, control_period: float) -> Controller:
         return instance
     spec = _spec_of(config)
     if spec.builtin:
-        return spec.factory(config, plant, control_period)
+        # A numerical design (Riccati, H-infinity) that fails for valid but extreme parameters is one line; the
+        # warnings on the way to it (overflow) are dropped with it, and passed on when the design succeeds.
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                controller = spec.factory(config, plant, control_period)
+            except (ValueError, ArithmeticError) as err:
+                if isinstance(err, ConfigError):
+                    raise
+                reason = (
+                    "the design failed for these parameters (" + " ".join(f"{type(err).__name__}: {err}".split())[:300]
+                )
+                raise _fail("controller", spec.type_name, reason + ")") from None
+        for w in caught:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        return controller
     if spec.mapping_params:
         params = types.MappingProxyType({f.name: _freeze(getattr(config, f.name)) for f in dataclasses.fields(config)})
     else:
