@@ -216,6 +216,18 @@ def test_a_duration_that_cuts_off_events_warns_in_one_line_and_lists_none_past_t
     assert cut_off(load_experiment(PAPER)) == []
 
 
+@pytest.mark.parametrize("time_s, applied", [(0.0095, True), (0.0098, False)])
+def test_a_fault_after_the_last_row_is_neither_listed_nor_applied_and_warned_of(time_s, applied):
+    """0.01 s at 0.5 ms: the last row is at 0.0095 s. A fault at 0.0098 s would act from row 20, which is not run."""
+    from tsfnn.sim import simulate
+
+    cfg = load_experiment(PAPER, ["sim.duration=0.01", "controller.type=passive", f"faults.0.time={time_s}"])
+    traj = simulate(cfg)
+    assert (traj["K_a"][-1] == 50 * cfg.plant.K_a) == applied
+    assert any(label.startswith("fault") for _, label in traj.events) == applied
+    assert ("faults.0 at 0.0098 s" in cut_off(cfg)) != applied  # beside the road features at 10 s
+
+
 @pytest.mark.parametrize("sweep", ["sweep_iso.toml", "compare_iso.toml", "sweep_seeds.toml"])
 def test_the_iso_sweeps_start_at_rest(sweep):
     from tsfnn.batch import load_sweep

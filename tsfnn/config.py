@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -103,6 +104,11 @@ class SimConfig:
     def control_every(self) -> int:
         """Physics steps per control period."""
         return int(round(self.control_period / self.dt))
+
+    def first_row(self, time_s: float) -> int:
+        """The first row at or after ``time_s``: where a fault at that time takes effect and a road feature that
+        begins then is first sampled. Something whose first row is ``n_steps`` or later never happens in the run."""
+        return int(math.ceil(time_s / self.dt - 1e-9))
 
 
 @dataclass(frozen=True)
@@ -585,9 +591,9 @@ def cut_off(config: ExperimentConfig) -> list[str]:
     They are never simulated (a ``--set sim.duration=5`` on the paper's scenario drops the rock, the pothole and the
     fault); the command line warns about them in one line, and the run lists no event past its end.
     """
-    end = config.sim.n_steps * config.sim.dt  # s, the time after the last row
-    out = [f"road {label} at {t:g} s" for t, label in config.road.events(ends=False) if t >= end]
-    out += [f"faults.{i} at {f.time:g} s" for i, f in enumerate(config.faults) if f.time >= end]
+    sim = config.sim
+    out = [f"road {label} at {t:g} s" for t, label in config.road.events(ends=False) if sim.first_row(t) >= sim.n_steps]
+    out += [f"faults.{i} at {f.time:g} s" for i, f in enumerate(config.faults) if sim.first_row(f.time) >= sim.n_steps]
     return out
 
 

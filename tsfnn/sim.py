@@ -202,11 +202,12 @@ class Simulation:
         else:
             self.z_r, self.dz_r = road.sample(t)
         # Fault k: the first physics step at or after its time.
-        faults = [(int(math.ceil(f.time / dt - 1e-9)), f) for f in config.faults]
+        faults = [(sim_cfg.first_row(f.time), f) for f in config.faults]
         self._faults = [(k, f) for k, f in faults if k < n]
         self._next_fault = 0
         self.events = sorted(road.events() + [(f.time, fault_label(f.factors, f.corner)) for f in config.faults])
-        self.events = [e for e in self.events if e[0] < n * dt]  # what begins after the last row never happened
+        # what begins after the last row never happened (a fault there is never applied, a feature never sampled)
+        self.events = [e for e in self.events if sim_cfg.first_row(e[0]) < n]
 
         plant.reset(sim_cfg.initial_state)
         self.k = 0
