@@ -65,15 +65,6 @@ def require_positive(obj: Any, *names: str) -> None:
         require(value > 0, name, f"must be > 0, got {value!r}")
 
 
-def _type_name(tp: Any) -> str:
-    origin = get_origin(tp)
-    if origin is Literal:
-        return " | ".join(repr(a) for a in get_args(tp))
-    if origin in (tuple, list):
-        return "array"
-    return getattr(tp, "__name__", str(tp))
-
-
 def coerce(value: Any, tp: Any, key: str) -> Any:
     """Convert a TOML value to the annotated type, or raise ConfigError naming ``key``."""
     origin = get_origin(tp)
