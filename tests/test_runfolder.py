@@ -11,7 +11,15 @@ import pytest
 
 from tsfnn import __version__, runfolder
 from tsfnn.cli import main
-from tsfnn.config import config_hash, cut_off, dumps_toml, experiment_from_mapping, load_experiment, to_mapping
+from tsfnn.config import (
+    ConfigError,
+    config_hash,
+    cut_off,
+    dumps_toml,
+    experiment_from_mapping,
+    load_experiment,
+    to_mapping,
+)
 from tsfnn.sim import COLUMNS
 from tsfnn.tablemeta import TRAJECTORY_UNITS, read_table_metadata
 
@@ -71,6 +79,25 @@ def test_overwrite_replaces_only_a_run_folder_and_an_empty_folder_is_fine(tmp_pa
     empty.mkdir()
     assert run(capsys, *paper(empty, "sim.duration=0.1"))[0] == 0
     assert (empty / "run.json").is_file()
+
+
+def test_a_run_folder_and_a_batch_folder_never_share_a_folder(tmp_path, capsys):
+    """A batch into a run folder is refused (a later --overwrite of the run would delete the batch), and a run
+    folder that holds a batch's results is not overwritten."""
+    from tsfnn.batch import load_sweep, run_batch
+
+    out = tmp_path / "run"
+    assert run(capsys, *paper(out, "sim.duration=0.1", "controller.type=passive"))[0] == 0
+    (tmp_path / "sweep.toml").write_text(f'base = "{PAPER.as_posix()}"\n[set]\n"sim.duration" = 0.1\n')
+    before = sorted(p.name for p in out.iterdir())
+    with pytest.raises(ConfigError, match=r"is a run folder \(it holds run.json\)") as err:
+        run_batch(load_sweep(tmp_path / "sweep.toml"), out, progress=False)
+    assert err.value.key == "--out" and sorted(p.name for p in out.iterdir()) == before
+    (out / "cases").mkdir()  # as a batch of an earlier tsfnn would have left it
+    (out / "sweep.resolved.toml").write_text("")
+    code, lines = run(capsys, *paper(out, "sim.duration=0.1", extra=[*QUICK, "--overwrite"]))
+    assert code == 2 and len(lines) == 1 and "holds a batch's results" in lines[0], lines
+    assert (out / "cases").is_dir() and (out / "run.json").is_file()
 
 
 def test_the_old_run_stays_whole_until_the_new_one_is(tmp_path, capsys, monkeypatch):

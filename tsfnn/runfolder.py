@@ -87,6 +87,8 @@ def check_run_folder(path: str | Path, overwrite: bool = False) -> Path:
         return out
     if not any(name in entries for name in RUN_FILES):
         raise ConfigError("--out", f"{path} is a folder of other files, not a run folder; give a new or empty folder")
+    if "sweep.resolved.toml" in entries or "cases" in entries:  # --overwrite would delete the batch's results
+        raise ConfigError("--out", f"{path} holds a batch's results beside a run; give a new or empty folder")
     if not overwrite:
         raise ConfigError("--out", f"{path} holds an earlier run; give a new folder, or --overwrite to replace it")
     return out

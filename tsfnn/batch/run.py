@@ -106,6 +106,8 @@ def _check_args(sweep, out_dir: Path, engine, workers, keep, resume) -> None:
         raise ConfigError("--workers", f"must be an integer >= 1, got {workers!r}")
     if out_dir.exists() and not out_dir.is_dir():
         raise ConfigError("--out", f"{out_dir} exists and is not a folder")
+    if (out_dir / "run.json").is_file():  # a `tsfnn run --overwrite` of it would delete the batch
+        raise ConfigError("--out", f"{out_dir} is a run folder (it holds run.json); choose another folder")
     if not resume and any((out_dir / "cases").glob("*.json")):
         raise ConfigError(
             "--out", f"{out_dir} already holds batch results; pass --resume to continue, or choose another folder"
