@@ -15,7 +15,15 @@ import textwrap
 import numpy as np
 import pytest
 
-from tsfnn.config import CORNERS, ConfigError, PlantConfig, VehicleConfig, experiment_from_mapping, load_experiment
+from tsfnn.config import (
+    CORNERS,
+    ConfigError,
+    PlantConfig,
+    VehicleConfig,
+    experiment_from_mapping,
+    load_experiment,
+    to_mapping,
+)
 from tsfnn.controllers import CONTROLLER_TYPES
 from tsfnn.results import vehicle_columns
 from tsfnn.sim import simulate
@@ -385,6 +393,20 @@ def test_an_import_path_controller_runs_per_corner(tmp_path):
             "no corner 'fl'",
         ),
         ({"faults": [{"corner": "fl"}]}, "faults.0.corner", "one corner"),
+        (
+            {
+                "vehicle": {"type": "full_car"},
+                "faults": [{"corner": ["fl", "fl"]}],
+                "sim": {"initial_state": [0.0] * 14},
+            },
+            "faults.0.corner",
+            "names a corner twice",  # it would get the factors twice
+        ),
+        (
+            {"road": {"type": "sequence", "segments": [{"type": "bump"}, {"type": "pothole", "track": "right"}]}},
+            "road.segments.1.track",
+            "the quarter car drives on the left track only",
+        ),
         ({"faults": [{"corner": ["fl", "xx"]}]}, "faults.0.corner", "must be"),
         (
             {
@@ -417,6 +439,8 @@ def test_a_fault_names_corners_and_the_others_keep_their_springs():
         before, after = traj[f"C_a_{c}"][k - 1], traj[f"C_a_{c}"][k]
         assert after == (2.0 * before if broken else before), c
     assert ("fault: C_a x2 at fr, rl") in [label for _, label in traj.events]
+    every = dict(cfg.faults[0].__dict__, corner=["all"])  # ["all"] is "all"
+    assert experiment_from_mapping({**to_mapping(cfg), "faults": [every]}).faults[0].corner == "all"
 
 
 def test_a_diverging_vehicle_says_its_state():

@@ -165,6 +165,10 @@ class FaultConfig:
     C_t_factor: float = 1.0
     corner: str | tuple[str, ...] = "all"
 
+    def __post_init__(self) -> None:
+        if self.corner == ("all",):  # ["all"] means "all"
+            object.__setattr__(self, "corner", "all")
+
     def validate(self) -> None:
         require(self.time >= 0, "time", f"must be >= 0, got {self.time!r}")
         require_positive(self, "K_a_factor", "K_t_factor")
@@ -174,6 +178,8 @@ class FaultConfig:
         names = {c for t in VEHICLE_TYPES for c in CORNERS[t] if c}
         corners = (self.corner,) if isinstance(self.corner, str) else self.corner
         require(len(corners) > 0, "corner", 'must name at least one corner, or be "all"')
+        # a corner named twice would get the factors twice (x2500 for a x50 fault)
+        require(len(set(corners)) == len(corners), "corner", f"names a corner twice: {self.corner!r}")
         for c in corners:
             require(
                 c in names or (c == "all" and corners == ("all",)),
@@ -487,6 +493,16 @@ class ExperimentConfig:
                     ),
                 )
         if kind == "quarter_car":
+            # it drives on the left track: a right-track feature would never reach it, yet be listed as an event
+            stack = [("road", self.road)]
+            while stack:
+                prefix, road = stack.pop()
+                stack.extend((f"{prefix}.segments.{i}", seg) for i, seg in enumerate(getattr(road, "segments", ())))
+                require(
+                    "track" not in road.resolved_keys() or road.track != "right",
+                    f"{prefix}.track",
+                    'the quarter car drives on the left track only: "right" never reaches it',
+                )
             return
         require(self.plant == PlantConfig(), "plant", f"means nothing for the {kind}: its parameters are [vehicle]")
         # One speed: the road's time axis (its features' speed) and the rear wheels' lag (a + b) / vehicle.speed.
