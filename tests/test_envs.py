@@ -236,6 +236,22 @@ def test_reset_seed_reseeds_the_road_and_the_sensor_noise():
     assert np.array_equal(np.array(c[:-1]), meas) and not np.array_equal(meas, traj.state[::2])
 
 
+def test_reset_seed_reseeds_each_iso_stretch_of_a_sequence_road():
+    """The i-th ISO 8608 stretch of a sequence gets seed + i (a sequence has no seed of its own)."""
+    iso = {"type": "iso8608", "road_class": "C", "start": 0.05, "end": 0.2, "taper": 0.5}
+    road = {"type": "sequence", "segments": [{"type": "bump", "start": 0.01}, iso, {**iso, "start": 0.2, "end": 0.3}]}
+    env = gymnasium.make("tsfnn/Suspension-v0", experiment=PAPER, overrides={**SHORT, "road": road})
+    roads = {}
+    for seed in (1, 2):
+        _episode(env, 0.0, seed=seed)
+        ran = env.unwrapped.trajectory().config.road
+        assert [seg.seed for seg in ran.segments if seg.type == "iso8608"] == [seed, seed + 1]
+        roads[seed] = env.unwrapped.trajectory()["z_r"].copy()
+    assert not np.array_equal(roads[1], roads[2])
+    with pytest.raises(ConfigError, match=r"^seed: must be an integer from 0 to 2\*\*63 - 1 - 1"):
+        env.reset(seed=2**63 - 1)
+
+
 def test_a_divergence_terminates_the_episode_and_keeps_its_rows():
     env = gymnasium.make("tsfnn/Suspension-v0", experiment=PAPER, overrides={**SHORT, "sim.divergence_limit": 0.021})
     steps, infos, _, terminated, truncated = _episode(env, 1.0)

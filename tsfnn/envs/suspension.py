@@ -47,8 +47,9 @@ episode on ISO 8608 class C at 20 m/s with the paper's x50 fault (540 and 1.07e4
 of the step) and ``u_N`` (the force applied over the step, N). ``terminated`` is true when the run diverged (a state
 beyond ``sim.divergence_limit``, MuJoCo's instability warning; ``info["divergence"]`` says when and why);
 ``truncated`` when the experiment's ``sim.duration`` is reached. ``reset(seed=s)`` re-seeds the run: ``sim.seed``
-(the sensor noise) and the road's ``seed`` (an ISO 8608 road's phases) become ``s``; ``reset()`` without a seed
-keeps the experiment's seeds, so every episode is the same road.
+(the sensor noise) becomes ``s`` and an ISO 8608 road's ``seed`` (its phases) ``s``, the i-th ISO 8608 stretch of a
+``sequence`` road ``s + i`` (so that two stretches differ); ``s`` from 0 to 2**63 - 1 - the number of stretches.
+``reset()`` without a seed keeps the experiment's seeds, so every episode is the same road.
 """
 
 from __future__ import annotations
@@ -160,9 +161,9 @@ class SuspensionEnv(gym.Env):
         super().reset(seed=seed)
         config = self.config
         if seed is not None:
-            road = config.road
-            if any(f.name == "seed" for f in dataclasses.fields(road)):
-                road = dataclasses.replace(road, seed=int(seed))
+            road, used = _reseeded(config.road, int(seed))
+            if not 0 <= int(seed) + max(used - 1, 0) < 2**63:  # sim.seed and the road's seeds are int64
+                raise ConfigError("seed", f"must be an integer from 0 to 2**63 - 1 - {max(used - 1, 0)}, got {seed!r}")
             config = dataclasses.replace(config, sim=dataclasses.replace(config.sim, seed=int(seed)), road=road)
         self._run_config = config
         self._held[0] = 0.0
@@ -284,3 +285,17 @@ def observation_high(config: ExperimentConfig) -> np.ndarray:
     if config.sensors.active:
         high += 8.0 * np.asarray(config.sensors.noise_std) + 0.5 * np.asarray(config.sensors.quantization)
     return high
+
+
+def _reseeded(road, seed: int):
+    """(``road`` with its ISO 8608 stretches seeded ``seed``, ``seed + 1``, ... in order, how many there were)."""
+    if road.type == "iso8608":
+        return dataclasses.replace(road, seed=seed), 1
+    if road.type != "sequence":
+        return road, 0
+    segments, used = [], 0
+    for seg in road.segments:
+        seg, n = _reseeded(seg, seed + used)
+        segments.append(seg)
+        used += n
+    return dataclasses.replace(road, segments=tuple(segments)), used
