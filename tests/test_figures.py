@@ -167,6 +167,18 @@ def test_vehicle_figures_have_a_panel_per_corner(vehicle, faulted):
             assert drawn and np.array_equal(drawn[0].get_ydata(), traj[f"{col}_{c}"]), (name, c)
 
 
+def test_a_vehicle_fault_at_t_0_is_named_on_its_corners_panel():
+    """Faulted from the first row: the coefficients never change in the data, they differ from the configured ones."""
+    from vehicle_stub import CORNERS, linear_vehicle_run
+
+    from tsfnn.figures import vehicle_figures
+
+    cfg, traj = linear_vehicle_run("full_car", duration=0.5, fault_corner="fr", fault_time=0.0)
+    assert traj["K_a_fr"][0] == 50 * cfg.vehicle.K_a_front
+    titles = _panel_titles(dict(vehicle_figures(traj, cfg))["fig4_body_displacement.png"])
+    assert [("faulted at 0 s" in t) for t in titles] == [c == "fr" for c in CORNERS["full_car"]], titles
+
+
 def _controller(cfg):
     return getattr(cfg.controller, "TYPE", type(cfg.controller).__name__)
 

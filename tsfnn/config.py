@@ -329,6 +329,10 @@ class VehicleConfig:
     #: keys that mean nothing for the half car (no roll, one track)
     _NOT_HALF = ("I_xx", "track_front", "track_rear", "seat_y")
 
+    def corner_value(self, key: str, corner: str) -> float:
+        """The configured ``key`` (``"K_a"``, ``"m_us"``, ...) of ``corner``'s axle: ``<key>_front`` for f, fl, fr."""
+        return getattr(self, f"{key}_{'front' if corner.startswith('f') else 'rear'}")
+
     def validate(self) -> None:
         require_positive(self, "m_s", "I_xx", "I_yy", "a", "b", "track_front", "track_rear", "m_us_front", "m_us_rear")
         require_positive(self, "K_a_front", "K_a_rear", "K_t_front", "K_t_rear", "u_max", "g", "speed")

@@ -656,10 +656,13 @@ def _vehicle_controller_words(config) -> str:
     return f"{_controller_name(config)} {'on the whole vehicle' if whole else 'per corner'}"
 
 
-def _faulted_at(c, corner: str) -> float | None:
-    """When the corner's coefficients first change (s), from the data: None when they never do."""
-    coef = np.column_stack([c[f"{k}_{corner}"] for k in ("K_a", "C_a", "K_t", "C_t")])
-    change = np.flatnonzero(np.any(coef != coef[0], axis=1))
+def _faulted_at(c, corner: str, vehicle) -> float | None:
+    """When the corner's coefficients first differ from the configured ones (s), from the data (a fault at t = 0
+    included): None when they never do."""
+    keys = ("K_a", "C_a", "K_t", "C_t")
+    coef = np.column_stack([c[f"{k}_{corner}"] for k in keys])
+    nominal = np.array([vehicle.corner_value(k, corner) for k in keys])
+    change = np.flatnonzero(np.any(coef != nominal, axis=1))
     return float(c["t"][change[0]]) if change.size else None
 
 
@@ -701,7 +704,7 @@ def vehicle_figures(traj, config) -> list[tuple[str, Figure]]:
         for corner, ax in zip(corners, axes.flat):
             draw(ax, corner)
             _time_axes(ax, t, ax.get_ylabel())
-            when = _faulted_at(c, corner)
+            when = _faulted_at(c, corner, vehicle)
             ax.set_title(
                 f"{CORNER_WORDS[corner]} ({corner})" + (f", faulted at {when:g} s" if when is not None else ""),
                 color="#c0392b" if when is not None else "black",

@@ -1003,11 +1003,11 @@ def _log_vehicle_frames(rec, config, corners, cols, t, frames, force_scale) -> N
             rec.send_columns(f"/world/{c}/{body}", indexes=[tf], columns=rr.Transform3D.columns(translation=xyz))
         hub, mount = WHEEL_RADIUS_M + zu, _MOUNT_HEIGHT_M + zs
         k_a, k_t = cols[f"K_a_{c}"], cols[f"K_t_{c}"]
-        # Nominal = the corner's value at t = 0, so a fault at this corner (and only there) turns its coil red.
-        _log_spring(
-            rec, f"{c}/suspension_spring", hub, mount, (x + 0.1, y + _SIDE_M), tf, t, k_a, f"K_a_{c}", float(k_a[0])
-        )
-        _log_spring(rec, f"{c}/tire_spring", zr, hub, (x, y + _SIDE_M), tf, t, k_t, f"K_t_{c}", float(k_t[0]))
+        # Nominal = the corner's configured value, so a fault at this corner (and only there, at t = 0 too) turns
+        # its coil red.
+        k_a0, k_t0 = config.vehicle.corner_value("K_a", c), config.vehicle.corner_value("K_t", c)
+        _log_spring(rec, f"{c}/suspension_spring", hub, mount, (x + 0.1, y + _SIDE_M), tf, t, k_a, f"K_a_{c}", k_a0)
+        _log_spring(rec, f"{c}/tire_spring", zr, hub, (x, y + _SIDE_M), tf, t, k_t, f"K_t_{c}", k_t0)
         u = cols[f"u_{c}"][frames]
         origins = np.column_stack([(x - 0.1) * one, (y + _SIDE_M) * one, mount])
         vec = np.column_stack([0 * one, 0 * one, scale * u])
