@@ -10,8 +10,9 @@ Gravity stays on; each spring's rest length is set so that its preload carries t
     tire        K_t (L0_t - 0) = (m_s + m_us) g   ->  L0_t = (m_s + m_us) g / K_t
 
 (MuJoCo's tendon spring force is -K (L - L0), with L = z_s - z_u and z_u - z_r.) A fault multiplies coefficients
-at run time and re-anchors the rest length so that the static preload stays: a x50 spring with the old rest
-length would add about 192 kN at once. That keeps the faulted plant eq. (4) with the new coefficients.
+at run time and re-anchors the rest length so that the static preload stays: the x50 suspension spring with the
+old rest length would add about 192 kN at once (49 m_s g; the tire spring 211 kN more). That keeps the faulted
+plant eq. (4) with the new coefficients.
 
 The non-ideal plant (issue 9, ``docs/fidelity.md``) is built by editing the MJCF with :class:`mujoco.MjSpec` before
 compiling (MuJoCo fixes ``na`` and the history buffer at compile time); with every section at its default the model

@@ -22,7 +22,9 @@ Readings of the paper's gaps (docs/design.md, "The controller"), each taken wher
   paper's sign the Lambda e term feeds the wheel velocity back with the wrong sign (a negative damper).
 - [B B]^-1 B^T of eqs. (15)-(17) is read (B^T B)^-1 B^T. B is 4x1, so B B^+ is a rank-1 projection, not I: the
   error dynamics (18) hold only in the direction of B, and the proof's (24)-(28) assume B B^+ = I. The force only
-  sees rows 2 and 4 of -A_hat x_xi + Lambda e - u_s; rows 1 and 3 (z_s, z_u) enter u only through A_hat.
+  sees rows 2 and 4 of -A_hat x_xi + Lambda e - u_s (B^+ is zero in rows 1 and 3); the positions z_s, z_u enter u
+  only through columns 1 and 3 of those rows of A_hat (Lambda and Gamma are diagonal), so with A_hat near zero the
+  law is feedback of the velocities alone.
 - Step 2's boundary layer: u_s,j = k_j e_Delta,j / gamma_j for |e_Delta,j| <= gamma_j (the paper's "<"; at
   equality both branches give +-k_j, so the law is continuous), k_j sign(e_Delta,j) outside. gamma_j = 0 is the
   discontinuous eq. (19), with sign(0) = 0.
