@@ -63,7 +63,7 @@ near 0, where Tustin would put it near -1 (a lightly damped oscillation at the N
     travel RMS (mm)         16.0    14.0    11.6    10.2    8.7
     peak |u| (N)            887     866     786     866     1365
     gamma (Table 1)         0.299   0.288   0.431   0.563   0.796
-    stable with K_a, K_t x  1.076   1.150   17.6    10.4    6.2     (tsfnn.analysis, docs/robustness.md)
+    stable with K_a, K_t x  1.075   1.150   17.6    10.4    6.2     (tsfnn.analysis, docs/robustness.md)
 
 Only beta <= 0.3 beats passive in comfort; the comfort designs buy it by cancelling most of K_a, and lose stability
 when the spring stiffens by 8 % (a real pole crosses zero; K_a alone x1.1 is enough). No beta keeps the paper's x50
@@ -105,13 +105,13 @@ grouped (every corner's d1, then d2, d3, u; every corner's e1, e2, e3, y1, y2). 
 - With C_t the same change of coordinates as the quarter car's, xi = x - E_1 z_r with E_1 the dz_r_c columns of E:
   E_1 acts on the wheels' velocity rows only, so the travel has no road term and ab_c only (J_s A E_1)_c z_r.
 
-Order: the generalized plant's, 2 n + 4 n_corners (half car 16, full car 30) for K, and n_corners ActNom states
-more in the law. Measured on the default vehicle (beta 0.01): half car gamma_min 0.567, closed-loop norm 0.572;
-full car gamma_min 0.646, norm 0.653; against the per-corner designs' 0.290 (front corner's quarter car) and 0.541
-(rear), which are norms of a different problem (each corner's quarter car, not the car). A full-car synthesis takes
-about 3 s (some 12 sb10ad calls on 30 states, each verified by linfnorm on the 60-state closed loop). In the loop the
-law is ``c2d(..., "zoh")`` at the control period as above and returns one force per actuator
-(:class:`HinfVehicleController`); signals ``sd_m_c``, ``ab_mps2_c`` per corner, as PerCorner names them.
+Order: the generalized plant's, 2 n + 4 n_corners (half car 16, full car 30) for K, and n_corners ActNom states more
+in the law. Measured on the default vehicle (beta 0.01): half car gamma_min 0.567, closed-loop norm 0.572; full car
+gamma_min 0.646, norm 0.653; against the per-corner designs' norms 0.293 (front corner's quarter car) and 0.546
+(rear; gamma_min 0.290 and 0.541), which are norms of a different problem (each corner's quarter car, not the car).
+A full-car synthesis takes about 3 s (some 12 sb10ad calls on 30 states, each verified by linfnorm on the 60-state
+closed loop). In the loop the law is ``c2d(..., "zoh")`` at the control period as above and returns one force per
+actuator (:class:`HinfVehicleController`); signals ``sd_m_c``, ``ab_mps2_c`` per corner, as PerCorner names them.
 """
 
 from __future__ import annotations
@@ -404,7 +404,7 @@ def synthesize(P, nmeas: int, ncon: int, *, gamma_margin: float = 0.01, gamma_rt
 
     A gamma is accepted when sb10ad returns a controller, the closed loop (python-control's interconnection) is
     stable and its H-infinity norm does not exceed gamma. The bracket starts at [0, 1] and doubles its upper end
-    until it is accepted; it is halved until hi / lo - 1 < gamma_rtol.
+    until it is accepted; it is halved until (hi - lo) / hi <= gamma_rtol.
     """
     ct = _control()
     import slycot

@@ -33,11 +33,12 @@ is solved by ``scipy.linalg.solve_continuous_are(A, B, Q, R, s=N)``, and the con
 with the optimal cost from x0 (no road, no saturation) J* = x0^T P x0. The loop saturates u at +-u_max; the test
 suite checks J* against the cost integrated along a MuJoCo run that stays inside the limit.
 
-Defaults (max acceptable values, SI): a_max = 1.0 m/s^2 (ISO 2631-1 Annex C reads 0.8-1.6 m/s^2 weighted as "fairly
-uncomfortable" to "uncomfortable"; the design penalises the unweighted acceleration), travel_max = 0.05 m (a
-typical +-5 cm rattle space of a passenger car suspension), tire_max = 0.0123 m (half the static tire deflection
-(m_s + m_us) g / K_t = 24.6 mm of Table 1, i.e. a dynamic load of half the static load), force_max = 3000 N (the
-actuator limit of the paper). ``r_extra`` (1/N^2) adds to R, for a pure effort penalty beyond Bryson's.
+Defaults (max acceptable values, SI): a_max = 1.0 m/s^2 (ISO 2631-1 Annex C reads 0.5-1 m/s^2 weighted as "fairly
+uncomfortable" and 0.8-1.6 m/s^2 as "uncomfortable"; the design penalises the unweighted acceleration), travel_max =
+0.05 m (a typical +-5 cm rattle space of a passenger car suspension), tire_max = 0.0123 m (half the static tire
+deflection (m_s + m_us) g / K_t = 24.6 mm of Table 1, i.e. a dynamic load of half the static load),
+force_max = 3000 N (the actuator limit of the paper). ``r_extra`` (1/N^2) adds to R, for a pure effort penalty
+beyond Bryson's.
 
 Measured with the defaults on Table 1: K = [-11603 N/m, 1451 N s/m, 16120 N/m, 950 N s/m], closed-loop poles
 -20.1 +- 63.8j (wheel hop) and -3.06 +- 3.33j (body). The body row of A - BK reads -8357 z_s + 3840 z_u for the
