@@ -169,6 +169,12 @@ BAD = {
         "controller.gains",
         "must be finite, got [1.0, nan]",
     ),
+    "a class of a script (what a run of a controller object records)": (
+        'type = "__main__:Sky"',
+        None,
+        "controller.type",
+        "a class defined in a script cannot be imported again; put it in a module",
+    ),
     "constructor raises": (
         'type = "m:X"',
         "class X:\n    def __init__(self, p, plant, T): raise ValueError('no')\n"

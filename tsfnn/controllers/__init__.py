@@ -113,7 +113,13 @@ def _import_module(module_name: str, type_name: str, dirs: Iterable[Path], key: 
     top = module_name.split(".")[0]
     if not module_name or not all(part.isidentifier() for part in module_name.split(".")):
         raise _fail(key, type_name, f'{module_name!r} is not a module name; expected "package.module:ClassName"')
-    if importlib.util.find_spec(top) is None:
+    if top == "__main__":  # what a run of a controller object defined in a script records (docs/api.md)
+        raise _fail(key, type_name, "a class defined in a script cannot be imported again; put it in a module")
+    try:
+        spec = importlib.util.find_spec(top)
+    except (ImportError, ValueError) as err:  # a module in sys.modules without a __spec__, a broken package
+        raise _fail(key, type_name, f"cannot look up module {top!r}: {type(err).__name__}: {err}") from None
+    if spec is None:
         for d in dirs:
             if (d / f"{top}.py").is_file() or (d / top).is_dir():
                 add_search_dir(d)
