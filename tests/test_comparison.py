@@ -302,6 +302,61 @@ def test_report_writes_the_comparison_of_the_kept_cases_and_view_opens_it(tmp_pa
     assert fake_viewer.read_text().split()[0] == str(rrd)
 
 
+def _kept_batch(tmp_path, controllers=("passive", "skyhook"), keep=True):
+    base = tmp_path / "base.toml"
+    base.write_text('[sim]\nduration = 0.2\n[road]\ntype = "bump"\nstart = 0.1\n')
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(
+        'base = "base.toml"\n'
+        + ('keep = "trajectories"\n' if keep else "")
+        + "".join(f'[[cases]]\n"controller.type" = "{c}"\n' for c in controllers)
+    )
+    return load_sweep(sweep)
+
+
+def test_a_report_with_a_broken_kept_file_is_one_line_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "batch"
+    run_batch(_kept_batch(tmp_path), out, workers=1, progress=False)
+    assert cli_main(["report", str(out)]) == 0
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    broken = next((out / "cases").glob("*/trajectory.parquet"))
+    broken.write_bytes(broken.read_bytes()[:100])  # truncated
+    before[broken] = broken.read_bytes()
+    capsys.readouterr()
+    assert cli_main(["report", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(broken) in err[0] and "not a readable Parquet file" in err[0], err
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before  # nothing rewritten
+
+
+def test_a_report_leaves_no_comparison_or_plot_of_an_earlier_sweep(tmp_path):
+    out = tmp_path / "batch"
+    run_batch(_kept_batch(tmp_path), out, workers=1, progress=False)
+    assert cli_main(["report", str(out)]) == 0 and (out / COMPARISON_FILE).is_file()
+    (out / "report" / "vs_an_old_key.png").write_bytes(b"an earlier report's plot")
+    run_batch(_kept_batch(tmp_path, ("passive", "lqr"), keep=False), out, workers=1, resume=True, progress=False)
+    assert cli_main(["report", str(out)]) == 0
+    assert not (out / COMPARISON_FILE).exists() and not (out / "report" / "vs_an_old_key.png").exists()
+
+
+def test_compare_of_a_run_folder_with_a_broken_file_is_one_line(runs, tmp_path, capsys):
+    import shutil
+
+    bad = tmp_path / "bad"
+    shutil.copytree(runs[1][0], bad)
+    (bad / "run.json").write_text("{bad")
+    capsys.readouterr()
+    assert cli_main(["compare", str(runs[0][0]), str(bad), "--out", str(tmp_path / "x.rrd")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "run.json" in err[0], err
+    (bad / "run.json").write_bytes((runs[1][0] / "run.json").read_bytes())
+    (bad / "trajectory.parquet").write_bytes(b"PAR1 not really")
+    assert cli_main(["compare", str(runs[0][0]), str(bad), "--out", str(tmp_path / "x.rrd")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "trajectory.parquet" in err[0], err
+    assert not (tmp_path / "x.rrd").exists()
+
+
 def test_view_of_several_run_folders_opens_their_comparison(runs, fake_viewer):
     assert cli_main(["view", *(str(f) for f, _, _ in runs[:2])]) == 0
     opened, size = fake_viewer.read_text().split()

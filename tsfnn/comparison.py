@@ -115,9 +115,13 @@ def _unique(names: list[str], fallback: list[str]) -> list[str]:
 
 
 def _columns(path: Path) -> dict[str, np.ndarray]:
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    table = pq.read_table(path)
+    try:
+        table = pq.read_table(path)
+    except (OSError, ValueError, pa.ArrowException) as err:  # truncated, not Parquet: one line naming the file
+        raise ConfigError(str(path), f"not a readable Parquet file ({' '.join(str(err).split())[:200]})") from None
     return {name: table.column(name).to_numpy() for name in table.column_names}
 
 
@@ -207,7 +211,10 @@ def run_folder_cases(folders: list[str | Path]) -> list[CaseRun]:
         mapping.pop("provenance", None)
         status = {}
         if (d / "run.json").is_file():
-            status = json.loads((d / "run.json").read_text())
+            try:
+                status = json.loads((d / "run.json").read_text())
+            except (OSError, ValueError) as err:
+                raise ConfigError("RUN_DIR", f"{d}/run.json: {err}") from None
         items.append((d, mapping, status))
     if len({p.resolve() for p, _, _ in items}) < len(items):
         raise ConfigError("RUN_DIR", "a run folder is given twice")
@@ -507,13 +514,15 @@ def _log_events_once(rec, cases: list[CaseRun]) -> None:
 
 
 def write_batch_comparison(
-    out_dir: str | Path, *, max_rate_hz: float | None = None
+    out_dir: str | Path, *, max_rate_hz: float | None = None, read=None
 ) -> tuple[Path | None, list[CaseRun], list[str]]:
     """``DIR/comparison.rrd`` of a batch folder when two or more cases kept their trajectories: (its path or None,
-    the cases compared, the notes on cases left out)."""
+    the cases compared, the notes on cases left out). With fewer, an earlier comparison.rrd is removed (it would
+    show cases that are no longer the batch's). ``read``: :func:`batch_cases`'s result, when the caller has it."""
     out_dir = Path(out_dir)
-    cases, notes = batch_cases(out_dir)
+    cases, notes = read if read is not None else batch_cases(out_dir)
     if len(cases) < 2:
+        (out_dir / COMPARISON_FILE).unlink(missing_ok=True)
         return None, cases, notes
     name = f"comparison of {out_dir.name}: " + "; ".join(c.label for c in cases)
     return write_comparison(cases, out_dir / COMPARISON_FILE, max_rate_hz=max_rate_hz, name=name), cases, notes

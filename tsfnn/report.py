@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import tomllib
 from collections import defaultdict
 from pathlib import Path
@@ -270,6 +271,11 @@ def write_report(out_dir: str | Path, *, max_rate_hz: float | None = None) -> Pa
     if not out_dir.is_dir():
         raise ConfigError("DIR", f"{out_dir} is not a folder")
     s = summarise(out_dir)
+    from .comparison import batch_cases, write_batch_comparison
+
+    kept_cases = batch_cases(out_dir)  # every kept file read before anything is written (a broken one: one line)
+    # the report's folder is this function's output alone: an earlier report's plots of keys no longer swept go
+    shutil.rmtree(out_dir / "report", ignore_errors=True)
     rows, swept, metrics = s["rows"], s["swept"], s["metric_keys"]
     info = {}
     resolved = out_dir / "sweep.resolved.toml"
@@ -371,9 +377,7 @@ def write_report(out_dir: str | Path, *, max_rate_hz: float | None = None) -> Pa
         lines += [f"### {title}", "", f"![{title}]({path.relative_to(out_dir).as_posix()})", ""]
     if not figures:
         lines.append("No finished case to plot.")
-    from .comparison import write_batch_comparison
-
-    rrd, kept, notes = write_batch_comparison(out_dir, max_rate_hz=max_rate_hz)
+    rrd, kept, notes = write_batch_comparison(out_dir, max_rate_hz=max_rate_hz, read=kept_cases)
     compared = _comparisons(out_dir, combos, swept, s["seed_keys"], {c.case_id: c.color for c in kept})
     if compared:
         lines += ["", "## Side by side (kept trajectories)", ""]
