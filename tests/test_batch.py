@@ -101,6 +101,13 @@ def test_sweep_expands_cases_grid_case_grids_and_seeds(tmp_path):
     assert "controller.c_sky" in sweep.override_keys and "sim.seed" in sweep.override_keys
 
 
+def test_an_address_without_the_ray_engine_is_refused(tmp_path):
+    sweep = load_sweep(write_sweep(tmp_path, '[grid]\n"sim.divergence_limit" = [10.0]\n'))
+    with pytest.raises(ConfigError, match=r"needs --engine ray") as err:
+        run_batch(sweep, tmp_path / "out", address="1.2.3.4:6379", progress=False)
+    assert err.value.key == "--address" and not (tmp_path / "out").exists()
+
+
 def test_default_seed_keys_seed_the_road_only_where_it_has_a_seed(tmp_path):
     """seeds without seed_keys set sim.seed, and road.seed where the case's road is an ISO 8608 one: on a bump road
     road.seed is no key (an error if named), so the replicates do not pretend to differ in their road."""

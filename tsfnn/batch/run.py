@@ -97,9 +97,11 @@ def _remove_stale_temporaries(out_dir: Path) -> None:
             tmp.unlink(missing_ok=True)
 
 
-def _check_args(sweep, out_dir: Path, engine, workers, keep, resume) -> None:
+def _check_args(sweep, out_dir: Path, engine, workers, keep, resume, address=None) -> None:
     if engine not in _ENGINES:
         raise ConfigError("--engine", f"must be one of {', '.join(_ENGINES)}, got {engine!r}")
+    if address is not None and engine != "ray":  # else the sweep would run here while meant for a cluster
+        raise ConfigError("--address", f"is a Ray cluster's address: it needs --engine ray, got --engine {engine}")
     if keep not in _KEEP:
         raise ConfigError("--keep", f"must be trajectories or recordings, got {keep!r}")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
@@ -215,7 +217,7 @@ def _plan(sweep, out_dir, engine, workers, address, resume, keep, case_timeout_s
     keep_of = {c.case_id: keep if keep is not None else c.keep for c in sweep.cases}  # --keep overrides the file
     kept = set(keep_of.values())
     most = "recordings" if "recordings" in kept else ("trajectories" if "trajectories" in kept else None)
-    _check_args(sweep, out_dir, engine, workers, most, resume)
+    _check_args(sweep, out_dir, engine, workers, most, resume, address)
     # --case-timeout overrides the file's case_timeout_s
     timeout = _check_timeout(case_timeout_s, "--case-timeout") if case_timeout_s is not None else sweep.case_timeout_s
     if mp_start_method not in ("forkserver", "spawn"):
