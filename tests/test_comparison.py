@@ -224,6 +224,7 @@ def test_compare_needs_run_folders_and_says_so(runs, tmp_path, capsys):
         (["compare", folder, str(tmp_path), "--out", str(tmp_path / "x.rrd")], "is not a run folder"),
         (["compare", folder, str(runs[1][0]), "--out", str(tmp_path / "x.txt")], "must name an .rrd file"),
         (["compare", folder, str(runs[1][0]), "--out", str(tmp_path / "x.rrd"), "--max-rate", "0"], "--max-rate"),
+        (["compare", folder, str(runs[1][0]), "--out", str(runs[1][0] / "recording.rrd")], "inside the run or batch"),
     ):
         try:
             code = cli_main(argv)

@@ -11,8 +11,8 @@
 Exit codes: 0 success; 2 invalid input (one line on stderr naming the key and the reason, nothing written);
 3 the simulation diverged (the message gives the time and the state; what was simulated is written);
 4 some cases of a batch failed (diverged, raised or timed out: each is a row with its error); 1 some cases of a
-batch were lost (a worker died: run again with --resume), or tsfnn view found no display; 130 interrupted (what
-finished is kept).
+batch were lost (a worker died: run again with --resume), or tsfnn view (or compare --open, after writing) found
+no display; 130 interrupted (what finished is kept).
 """
 
 from __future__ import annotations
@@ -247,6 +247,9 @@ def _cmd_compare(args) -> int:
         raise ConfigError("--out", f"must name an .rrd file, got {args.out!r}")
     if out.is_dir():
         raise ConfigError("--out", f"{out} is a folder")
+    for folder in (out.parent, *out.parent.parents):  # their files are tsfnn's (a run's own recording.rrd)
+        if (folder / "run.json").is_file() or (folder / "sweep.resolved.toml").is_file():
+            raise ConfigError("--out", f"{out} is inside the run or batch folder {folder}; write it elsewhere")
     _check_out_dir(str(out.parent))
     cases = run_folder_cases(args.runs)
     write_comparison(cases, out, max_rate_hz=args.max_rate)

@@ -3,7 +3,8 @@
 A Parquet file written by tsfnn keeps its meaning when it is copied away from its folder:
 
 - each column's field metadata holds ``unit``: an SI unit as text (``"m"``, ``"m/s"``, ``"N"``, ``"N s/m"``, ``"1"``
-  for a dimensionless number, ``""`` for text and identifiers);
+  for a dimensionless number, ``""`` for text and identifiers, and for a controller's internals in signals.parquet,
+  whose units a controller does not declare);
 - the file's schema metadata holds ``tsfnn``: a JSON object with at least ``tsfnn`` (the package version) and, for
   the files of one run, ``label`` (the run's name), ``controller`` (its ``[controller] type``) and ``config_hash``
   (:func:`tsfnn.configtools.config_hash` of its resolved configuration, the same as its batch case id).
