@@ -17,10 +17,11 @@ import json
 import re
 import sys
 from collections import defaultdict
-from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
+
+from tsfnn.batch import read_rows
+from tsfnn.cli import run_main
 
 PLANTS = ["ideal", "lag", "rate", "delay", "sensors", "contact", "bumps", "all"]
 PLANT_LABEL = {
@@ -72,7 +73,7 @@ def load(dirs):
     data: dict = defaultdict(dict)
     n, wall, bad = 0, 0.0, []
     for d in dirs:
-        rows = pq.read_table(Path(d) / "results.parquet").to_pylist()
+        rows = read_rows(d, ("name", "road", "controller.type"), "experiments/fidelity.toml or fidelity_seeds.toml")
         for r in rows:
             n += 1
             wall += r["wall_s"] or 0.0
@@ -324,4 +325,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    main(sys.argv)
+    sys.exit(run_main(lambda: main(sys.argv) or 0, "fidelity_tables"))

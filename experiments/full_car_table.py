@@ -21,7 +21,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tsfnn.batch import read_results  # noqa: E402
+from tsfnn.batch import read_rows  # noqa: E402
+from tsfnn.cli import run_main  # noqa: E402
 
 #: metric -> (column head, scale)
 COLUMNS = {
@@ -61,7 +62,7 @@ def table(out_dir) -> str:
     for case in tomllib.loads(resolved.read_text()).get("case", []) if resolved.is_file() else []:
         key = (plant_of(case.get("overrides", {}).get("faults")), case["name"])
         planned[key] = planned.get(key, 0) + 1
-    rows = read_results(out_dir).to_pylist()
+    rows = read_rows(out_dir, ("name", "seat_av_mps2"), "experiments/sweep_full_car.toml")
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in rows:
         groups.setdefault((plant_of(r.get("faults")), r["name"]), []).append(r)
@@ -103,4 +104,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_main(main, "full_car_table"))

@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from tsfnn import analysis  # noqa: E402
-from tsfnn.config import MismatchConfig, load_experiment  # noqa: E402
+from tsfnn.config import ConfigError, MismatchConfig, load_experiment  # noqa: E402
 from tsfnn.controllers import CONTROLLER_TYPES, controller_config_from_mapping  # noqa: E402
 from tsfnn.sim import simulate  # noqa: E402
 
@@ -110,10 +110,10 @@ def _spread(values: list[float]) -> str:
     return _g(mean) if lo == hi else f"{_g(mean)} ({_g(lo)}-{_g(hi)})"
 
 
-def _rows(out_dir) -> list[dict]:
-    from tsfnn.batch import read_results
+def _rows(out_dir, columns, of) -> list[dict]:
+    from tsfnn.batch import read_rows
 
-    return read_results(out_dir).to_pylist()
+    return read_rows(out_dir, columns, of)
 
 
 def _plant_of(row) -> str:
@@ -140,7 +140,11 @@ def seeds_table(out_dir) -> str:
         key = _where(case["name"], case.get("overrides", {}).get("faults"))
         planned[key] = planned.get(key, 0) + 1
     groups: dict[tuple[str, str], list[dict]] = {}
-    for r in _rows(out_dir):
+    rows = _rows(out_dir, ("name", "ddzs_wk_rms_mps2"), "experiments/compare_seeds.toml")
+    odd = sorted({r["name"] for r in rows if not str(r["name"]).startswith(("paper_", "iso_"))})
+    if odd:  # compare_seeds names its cases <scenario>_<controller>
+        raise ConfigError(str(out_dir), f"not a batch of experiments/compare_seeds.toml: cases named {odd[:3]}")
+    for r in rows:
         groups.setdefault(_where(r["name"], r.get("faults")), []).append(r)
     head = "| scenario | controller | " + " | ".join(h for h, _ in COLUMNS.values()) + " |"
     lines = [head, "|" + "---|" * (len(COLUMNS) + 2)]
@@ -164,7 +168,7 @@ def paired_table(out_dir, metric: str = "ddzs_wk_rms_mps2") -> str:
     """Per road seed, each controller's ``metric`` over the passive car's on the same seed and plant (ISO rows of
     compare_seeds): the mean ratio (min-max) and on how many seeds it is below passive's."""
     by: dict[tuple[str, str], dict[int, float]] = {}
-    for r in _rows(out_dir):
+    for r in _rows(out_dir, ("name", "ddzs_wk_rms_mps2"), "experiments/compare_seeds.toml"):
         if r["status"] != "ok" or r.get("road.seed") is None or r.get(metric) is None:
             continue
         where, controller = _where(r["name"], r.get("faults"))
@@ -186,7 +190,7 @@ def mismatch_table(out_dir) -> str:
     factor (a heavier body rides smoother under any controller: the ratio is what the controller adds)."""
     key = "mismatch.m_s_factor"
     by: dict[str, dict[float, list[dict]]] = {}
-    for r in _rows(out_dir):
+    for r in _rows(out_dir, ("label", key), "experiments/sweep_mismatch.toml"):
         by.setdefault(r["label"], {}).setdefault(float(r[key]), []).append(r)
     factors = sorted({f for d in by.values() for f in d})
 
@@ -353,4 +357,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from tsfnn.cli import run_main
+
+    sys.exit(run_main(main, "robustness"))

@@ -64,3 +64,31 @@ def test_the_groundhook_experiment_runs_from_another_folder(tmp_path):
     )
     assert r.returncode == 0, r.stderr
     assert (out / "figures" / "fig7a_control_force.png").is_file() and (out / "signals.parquet").is_file()
+
+
+def test_the_table_scripts_refuse_a_folder_that_is_not_their_batch_in_one_line(tmp_path):
+    """experiments/*_table(s).py and robustness.py's tables on a missing folder and on another sweep's batch."""
+    from tsfnn.batch import load_sweep, run_batch
+
+    (tmp_path / "s.toml").write_text(
+        f'base = "{(ROOT / "experiments" / "paper.toml").as_posix()}"\n[set]\n"sim.duration" = 0.2\n'
+        '[[cases]]\nname = "x"\n"controller.type" = "passive"\n'
+    )
+    other = tmp_path / "other"
+    run_batch(load_sweep(tmp_path / "s.toml"), other, workers=1, progress=False)
+    for script, *args in (
+        ("full_car_table.py",),
+        ("fidelity_tables.py",),
+        ("robustness.py", "--seeds-table"),
+        ("robustness.py", "--mismatch-table"),
+    ):
+        for folder, words in ((tmp_path / "nope", "not a batch folder"), (other, "not a batch of experiments/")):
+            r = subprocess.run(
+                [sys.executable, str(ROOT / "experiments" / script), *args, str(folder)],
+                capture_output=True,
+                text=True,
+                cwd=tmp_path,
+                timeout=120,
+            )
+            lines = r.stderr.strip().splitlines()
+            assert r.returncode == 2 and len(lines) == 1 and words in lines[0], (script, args, r.stderr)

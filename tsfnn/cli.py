@@ -22,6 +22,7 @@ import os
 import sys
 import tempfile
 from pathlib import Path
+from typing import Callable
 
 from .configtools import ConfigError
 
@@ -314,6 +315,19 @@ def _cmd_view(args) -> int:
     return _open(rrd)
 
 
+def run_main(command: Callable[[], int], prog: str = "tsfnn") -> int:
+    """``command()`` with the command line's error handling: a ConfigError is one line on stderr naming the key
+    (exit 2), Ctrl-C exit 130. The repository's table scripts (experiments/*.py) run their ``main`` through it."""
+    try:
+        return command()
+    except ConfigError as err:
+        print(f"{prog}: error: {err}", file=sys.stderr)
+        return EXIT_INVALID
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted; finished work is kept", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     commands = {
@@ -323,14 +337,7 @@ def main(argv: list[str] | None = None) -> int:
         "compare": _cmd_compare,
         "view": _cmd_view,
     }
-    try:
-        return commands[args.command](args)
-    except ConfigError as err:
-        print(f"tsfnn: error: {err}", file=sys.stderr)
-        return EXIT_INVALID
-    except KeyboardInterrupt:
-        print("tsfnn: interrupted; finished work is kept", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    return run_main(lambda: commands[args.command](args))
 
 
 if __name__ == "__main__":

@@ -177,6 +177,17 @@ def read_results(out_dir: str | Path):
     return _table(rows, keys, seed_keys)
 
 
+def read_rows(out_dir: str | Path, columns: Iterable[str] = (), of: str = "") -> list[dict[str, Any]]:
+    """The rows of :func:`read_results` as dicts; a ConfigError naming the folder when the table lacks one of
+    ``columns`` (the folder is not a batch of the sweep ``of`` that the caller, a table script, reads)."""
+    table = read_results(out_dir)
+    missing = [c for c in columns if c not in table.column_names]
+    if missing:
+        what = f"a batch of {of}" if of else "the batch expected"
+        raise ConfigError(str(out_dir), f"not {what}: its results have no {', '.join(missing)}")
+    return table.to_pylist()
+
+
 def _read(reader, path: Path, what: str):
     """``reader(path)``, a file that cannot be read as one line naming it (ConfigError, exit 2)."""
     import pyarrow as pa
