@@ -108,9 +108,9 @@ def test_an_address_without_the_ray_engine_is_refused(tmp_path):
     assert err.value.key == "--address" and not (tmp_path / "out").exists()
 
 
-def test_default_seed_keys_seed_the_road_only_where_it_has_a_seed(tmp_path):
-    """seeds without seed_keys set sim.seed, and road.seed where the case's road is an ISO 8608 one: on a bump road
-    road.seed is no key (an error if named), so the replicates do not pretend to differ in their road."""
+def test_seeds_seed_the_road_only_where_it_has_a_seed(tmp_path):
+    """seeds set sim.seed, and road.seed where the case's road is an ISO 8608 one (by default and when seed_keys
+    name it): on a bump road road.seed is no key, so the replicates do not pretend to differ in their road."""
     path = write_sweep(
         tmp_path,
         """
@@ -127,9 +127,12 @@ def test_default_seed_keys_seed_the_road_only_where_it_has_a_seed(tmp_path):
     assert sorted(by) == [("bump", 3), ("bump", 4), ("iso", 3), ("iso", 4)]
     assert "road.seed" not in by["bump", 3].overrides and by["bump", 4].overrides["sim.seed"] == 4
     assert by["iso", 4].overrides["road.seed"] == 4 and by["iso", 4].config.road.seed == 4
-    named = write_sweep(tmp_path, 'seeds = [3, 4]\nseed_keys = ["sim.seed", "road.seed"]\n')
-    with pytest.raises(ConfigError) as err:
-        load_sweep(named)
+    named = load_sweep(write_sweep(tmp_path, 'seeds = [3, 4]\nseed_keys = ["sim.seed", "road.seed"]\n'))
+    assert [c.overrides for c in named.cases] == [{"sim.seed": 3}, {"sim.seed": 4}]
+    with pytest.raises(ConfigError, match="resolves to the same configuration"):  # a seed that changes nothing
+        load_sweep(write_sweep(tmp_path, 'seeds = [3, 4]\nseed_keys = ["road.seed"]\n'))
+    with pytest.raises(ConfigError) as err:  # set by hand, it is an error
+        load_sweep(write_sweep(tmp_path, '[set]\n"road.seed" = 3\n'))
     assert err.value.key == "road.seed" and "is not used by a 'bump' road" in str(err.value)
 
 
@@ -214,11 +217,12 @@ def test_missing_base_names_the_key(tmp_path):
 
 
 def test_experiment_sweeps_load(tmp_path):
-    for path in sorted((ROOT / "experiments").glob("sweep_*.toml")):
-        sweep = load_sweep(path)
+    """Every sweep of experiments/ (a file with a base), fidelity_seeds.toml's 2340 cases included."""
+    sweeps = [p for p in sorted((ROOT / "experiments").glob("*.toml")) if "base" in tomllib.loads(p.read_text())]
+    assert len(sweeps) >= 10
+    for path in sweeps:
+        sweep = load_sweep(path)  # which checks that each case's resolved config survives to_mapping
         assert len(sweep) >= 2, path
-        for c in sweep.cases:
-            assert experiment_from_mapping(c.mapping) == c.config
 
 
 # --------------------------------------------------------------------------------------------- running

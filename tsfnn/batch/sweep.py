@@ -20,15 +20,17 @@ from ..road import RoadConfig
 DEFAULT_SEED_KEYS = ("sim.seed", "road.seed")
 
 
-def _default_seed_keys(base_mapping: dict, layers: list[tuple[str, Any]]) -> tuple[str, ...]:
-    """DEFAULT_SEED_KEYS for one case: ``road.seed`` only where the case's road has a seed (an ISO 8608 road), as a
-    key the road does not use is an error."""
+def _seed_keys_of(base_mapping: dict, layers: list[tuple[str, Any]], seed_keys: tuple[str, ...]) -> tuple[str, ...]:
+    """The seed keys one case takes: ``road.seed`` only where the case's road has a seed (an ISO 8608 road; a key a
+    road does not use is an error, and a deterministic road's replicates differ in ``sim.seed`` alone)."""
+    if "road.seed" not in seed_keys:
+        return seed_keys
     try:
         road = apply_overrides(base_mapping, layers).get("road") or {}
         uses_seed = "seed" in RoadConfig(type=road.get("type", RoadConfig.type)).resolved_keys()
     except (ConfigError, KeyError, TypeError, AttributeError):  # a bad road: the case's own validation names it
-        return DEFAULT_SEED_KEYS
-    return DEFAULT_SEED_KEYS if uses_seed else tuple(k for k in DEFAULT_SEED_KEYS if k != "road.seed")
+        return seed_keys
+    return seed_keys if uses_seed else tuple(k for k in seed_keys if k != "road.seed")
 
 
 #: Sweep-file keys.
@@ -273,8 +275,7 @@ def sweep_from_mapping(data: dict[str, Any], base_dir: Path, *, path: Path | Non
                 for seed in seeds if seeds is not None else [None]:
                     layers = set_overrides + gpoint + own + opoint
                     if seed is not None:
-                        keys = seed_keys if "seed_keys" in data else _default_seed_keys(base_mapping, layers)
-                        layers = layers + [(k, seed) for k in keys]
+                        layers = layers + [(k, seed) for k in _seed_keys_of(base_mapping, layers, seed_keys)]
                     overrides: dict[str, Any] = {}
                     for k, v in layers:  # a later layer wins; keep the key in its first position
                         overrides[k] = v
