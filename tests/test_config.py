@@ -128,6 +128,7 @@ def test_default_experiment_is_valid():
         ("sensors", {"sample_period": 0.0007}, "sensors.sample_period"),
         ("actuator", {"time_constant": 1e-5}, "actuator.time_constant"),
         ("actuator", {"delay": 100.0}, "actuator.delay"),
+        ("sensors", {"delay": 100.0}, "sensors.delay"),
     ],
 )
 def test_checks_against_the_time_base_are_made_when_the_config_is_validated(section, values, key):

@@ -16,7 +16,6 @@ from tsfnn.config import CORNERS, experiment_from_mapping
 from tsfnn.metrics import (
     ROTATION_FACTORS,
     compute_metrics,
-    negative_intervals,
     runs,
     settling_time,
     sos_filter,
@@ -118,9 +117,9 @@ def test_wk_filter_on_a_sine_scales_it_by_wk(method, f):
 
 
 def test_helpers_on_hand_cases():
-    assert negative_intervals(np.array([1, -1, -1, 2, -3, 4, -1])) == (3, 4)
-    assert negative_intervals(np.array([-1.0, -1.0])) == (1, 2)
-    assert negative_intervals(np.array([0.0, 1.0])) == (0, 0)
+    assert runs(np.array([1, -1, -1, 2, -3, 4, -1]) <= 0) == (3, 4)
+    assert runs(np.array([-1.0, -1.0]) <= 0) == (1, 2)
+    assert runs(np.array([0.0, 0.0, 1.0, 0.0]) <= 0) == (2, 3)  # the contact tire in the air reads 0 exactly
     assert total_variation_rate(np.array([0.0, 1.0, -1.0, -1.0]), 2.0) == 1.5
     t = np.arange(0, 10, 0.001)
     x = np.where(t < 2, 0.0, np.exp(-(t - 2)))

@@ -375,12 +375,12 @@ class MismatchConfig:
     """``[mismatch]``: the car on the road is not the car the controllers were designed on.
 
     The truth plant (the MuJoCo model) has the masses of ``[plant]`` multiplied by the factors; every controller is
-    designed on ``[plant]`` as written (the nominal model), and the linear reference of eq. (4) used for analysis is
-    the nominal one too. A mismatch lasts the whole run (a fault changes the plant at a time; this one never was
-    what the design assumed): e.g. ``m_s_factor = 1.3`` is a 30 % payload. The static equilibrium, the spring
-    preloads and the static tire load (m_s + m_us) g of eq. (2) are the truth's: the states are deviations from the
-    equilibrium of the car that is driven.
-    """
+    designed on ``[plant]`` as written (the nominal model); the linear reference of eq. (4) that the analysis and
+    the metrics use (the identification error, the divergence's hint, tsfnn.analysis) is the truth's, the car
+    driven. A mismatch lasts the whole run (a fault changes the plant at a time; this one never was what the design
+    assumed): e.g. ``m_s_factor = 1.3`` is a 30 % payload. The static equilibrium, the spring preloads and the
+    static tire load (m_s + m_us) g of eq. (2) are the truth's: the states are deviations from the equilibrium of
+    the car that is driven."""
 
     m_s_factor: float = 1.0  # 1, truth m_s / [plant] m_s
     m_us_factor: float = 1.0  # 1, truth m_us / [plant] m_us
@@ -466,6 +466,11 @@ class ExperimentConfig:
             self.actuator.delay <= self.sim.duration,
             "actuator.delay",
             f"must be at most sim.duration = {self.sim.duration!r}, got {self.actuator.delay!r}",
+        )
+        require(  # a longer one: the controller would see the t = 0 sample for the whole run
+            self.sensors.delay <= self.sim.duration,
+            "sensors.delay",
+            f"must be at most sim.duration = {self.sim.duration!r}, got {self.sensors.delay!r}",
         )
 
     def _validate_vehicle(self) -> None:

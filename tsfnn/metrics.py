@@ -30,8 +30,9 @@ ddzs_wk_vdv_mps1p75             vibration dose value (sum a_w^4 dt)^(1/4), m/s^1
 travel_rms_m, travel_peak_m     RMS and max |z_s - z_u|, suspension travel from static
 fz_dev_rms_N, fz_dev_peak_N     RMS and max |F_z - (m_s + m_us) g|
 tire_load_dyn_ratio             std(F_z) / ((m_s + m_us) g), the dynamic tire load ratio
-fz_neg_count                    number of separate intervals with F_z < 0 (the tire would leave the road)
-fz_neg_time_s                   total time with F_z < 0 (rows x dt)
+fz_neg_count                    number of separate intervals with F_z <= 0 (off the road: the tendon tire's F_z < 0
+                                would pull it, the contact tire's is 0 in the air)
+fz_neg_time_s                   total time with F_z <= 0 (rows x dt)
 u_peak_N, u_cmd_peak_N          max |u| applied, max |u_cmd| commanded
 u_rms_N                         RMS of u
 u_saturated_ratio               fraction of rows with |u_cmd| > u_max
@@ -147,7 +148,6 @@ __all__ = [
     "WK_PARAMETERS",
     "settling_time",
     "total_variation_rate",
-    "negative_intervals",
     "window_mask",
     "PAPER_FZ_WINDOW",
     "PAPER_CHATTER_WINDOW",
@@ -351,11 +351,6 @@ def window_mask(t: np.ndarray, window: tuple[float, float], dt: float) -> np.nda
     return (t >= a - 1e-9) & (t < b - 1e-9)
 
 
-def negative_intervals(x: np.ndarray) -> tuple[int, int]:
-    """(number of maximal runs of consecutive rows with x < 0, number of such rows)."""
-    return runs(np.asarray(x) < 0)
-
-
 def runs(mask: np.ndarray) -> tuple[int, int]:
     """(number of maximal runs of consecutive True rows of ``mask``, number of True rows)."""
     mask = np.asarray(mask, dtype=bool)
@@ -454,9 +449,10 @@ def compute_metrics(
     # ISO 2631-1 6.3: a crest factor above 9 means the RMS underrates them).
     out.update(_weighted_metrics("ddzs_wk", c["ddz_s"], "Wk", dt, wk_method, "mps"))
 
-    # Road holding: the dynamic tire load ratio std(F_z) / ((m_s + m_us) g); lift-off F_z < 0.
+    # Road holding: the dynamic tire load ratio std(F_z) / ((m_s + m_us) g); lift-off F_z <= 0 (as the vehicles'):
+    # the contact tire reads exactly 0 in the air, never below, so F_z < 0 would never count it.
     out["tire_load_dyn_ratio"] = float(np.std(c["F_z"]) / static)
-    episodes, rows = negative_intervals(c["F_z"])
+    episodes, rows = runs(c["F_z"] <= 0)
     out["fz_neg_count"] = float(episodes)
     out["fz_neg_time_s"] = rows * dt
 

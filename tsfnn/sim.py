@@ -9,7 +9,8 @@ Timing of one physics step k (t_k = k dt), which is one row of the trajectory:
 1. faults due at t_k are applied (coefficients and rest lengths change before the step);
 2. the road is placed: z_r(t_k), dz_r(t_k);
 3. the state x_k is read; on a control step (k a multiple of control_period / dt) the controller is called with
-   (t_k, x_k, u applied over the last period) and its command is saturated at +-u_max and held;
+   (t_k, x_k, u_prev: its own saturated command of the last period, which is the applied force on the ideal
+   plant) and its command is saturated at +-u_max and held;
 4. ``mj_step``; the chassis accelerometer then holds ddz_s at t_k (sensors are evaluated at the start of the step).
 
 The row stores x_k, z_r, dz_r, ddz_s, u_cmd, u, F_z of eq. (2) and the coefficients in force during the step.
