@@ -13,14 +13,13 @@ Needs only pyarrow and numpy.
 
 from __future__ import annotations
 
-import json
 import re
 import sys
 from collections import defaultdict
 
 import numpy as np
 
-from tsfnn.batch import read_rows
+from tsfnn.batch import decode_cell, read_rows
 from tsfnn.cli import run_main
 
 PLANTS = ["ideal", "lag", "rate", "delay", "sensors", "contact", "bumps", "all"]
@@ -80,7 +79,7 @@ def load(dirs):
             if r["status"] != "ok":
                 bad.append((r["name"], r["controller.type"], r["status"], r["error"]))
                 continue
-            road = json.loads(r["road"])["type"]
+            road = decode_cell(r["road"])["type"]
             road = "paper" if road == "sequence" else ("iso" if road == "iso8608" else road)
             seed = r.get("sim.seed")
             seed = 0 if seed is None else int(seed)

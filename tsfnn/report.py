@@ -223,15 +223,9 @@ def _without(text: str, paths: list[str]) -> str:
 
 
 def _table_of(text: Any) -> dict | None:
-    if not isinstance(text, str):
-        return None
-    try:
-        value = json.loads(text)
-    except ValueError:
-        try:
-            value = tomllib.loads(f"v = {text}")["v"]
-        except tomllib.TOMLDecodeError:
-            return None
+    from .batch import decode_cell
+
+    value = decode_cell(text)
     return value if isinstance(value, dict) else None
 
 

@@ -71,7 +71,7 @@ The package: :mod:`~tsfnn.batch.sweep` (sweep files into cases), :mod:`~tsfnn.ba
 :mod:`~tsfnn.batch.engine_local` (the process pool) and :mod:`~tsfnn.batch.engine_ray` (Ray).
 """
 
-from .results import FIXED_COLUMNS, read_results, read_rows
+from .results import FIXED_COLUMNS, decode_cell, read_results, read_rows
 from .run import BatchResult, run_batch
 from .sweep import DEFAULT_SEED_KEYS, Case, Sweep, case_id, load_sweep, sweep_from_mapping
 from .worker import PRELOAD, run_case
@@ -85,6 +85,7 @@ __all__ = [
     "sweep_from_mapping",
     "run_batch",
     "run_case",
+    "decode_cell",
     "read_results",
     "read_rows",
     "FIXED_COLUMNS",

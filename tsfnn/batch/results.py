@@ -64,6 +64,22 @@ def _column_value(v: Any) -> Any:
         return json.dumps(v)
 
 
+def decode_cell(text: Any) -> Any:
+    """A results cell as the value it was: an array or table (inline TOML, or JSON when it held a null) decoded,
+    anything else as it is. The inverse of how the table stores them."""
+    if not isinstance(text, str) or not text.startswith(("[", "{")):
+        return text
+    try:
+        return json.loads(text)
+    except ValueError:
+        import tomllib
+
+        try:
+            return tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            return text
+
+
 def _row(case: Case, record: dict[str, Any], override_keys: Iterable[str]) -> dict[str, Any]:
     row = {
         "case_id": case.case_id,
