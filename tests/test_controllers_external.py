@@ -445,3 +445,24 @@ def test_a_re_run_says_when_the_controller_module_changed_since(tmp_path):
     line = r.stderr.strip()
     assert line.startswith("tsfnn: warning: controller.type = skyedit:Skyhook: ") and str(module) in line, line
     assert "\n" not in line
+
+
+def test_report_and_compare_of_import_path_controllers_run_from_any_folder(tmp_path):
+    """Their modules are found through the provenance's controller_module, as a re-run finds them."""
+    study = tmp_path / "study"
+    _experiment(study, 'type = "gh:Groundhook"', 0.3, (GROUNDHOOK / "groundhook.py").read_text(), "gh")
+    (study / "sweep.toml").write_text(
+        'base = "exp.toml"\nkeep = "trajectories"\n[[cases]]\nname = "groundhook"\n'
+        '[[cases]]\nname = "passive"\n"controller.type" = "passive"\n'
+    )
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    r = tsfnn("batch", study / "sweep.toml", "--out", study / "out", "--quiet", cwd=elsewhere)
+    assert r.returncode == 0, r.stderr
+    r = tsfnn("report", study / "out", cwd=elsewhere)
+    assert r.returncode == 0 and (study / "out" / "comparison.rrd").is_file(), r.stderr
+    for name, sets in (("gh", []), ("passive", ["--set", "controller.type=passive"])):
+        r = tsfnn("run", study / "exp.toml", "--out", study / name, "--quiet", "--no-figures", "--no-record", *sets)
+        assert r.returncode == 0, r.stderr
+    r = tsfnn("compare", study / "gh", study / "passive", "--out", tmp_path / "c.rrd", cwd=elsewhere)
+    assert r.returncode == 0 and (tmp_path / "c.rrd").is_file(), r.stderr

@@ -186,7 +186,8 @@ def batch_cases(out_dir: str | Path) -> tuple[list[CaseRun], list[str]]:
     colours = case_colours(len(kept))
     out = []
     for r, label, colour in zip(kept, names, colours):
-        config = experiment_from_mapping(r["config"])
+        prov = r.get("provenance")  # the worker's: its controller_module finds an import-path controller
+        config = experiment_from_mapping({**r["config"], "provenance": prov} if prov else r["config"])
         traj = _trajectory(
             cases_dir / r["case_id"], config, _config_events(config), r.get("status", "ok"), r.get("error")
         )
@@ -208,21 +209,21 @@ def run_folder_cases(folders: list[str | Path]) -> list[CaseRun]:
             mapping = tomllib.loads((d / "config.resolved.toml").read_text())
         except (OSError, tomllib.TOMLDecodeError) as err:
             raise ConfigError("RUN_DIR", f"{d}/config.resolved.toml: {err}") from None
-        mapping.pop("provenance", None)
+        prov = mapping.pop("provenance", None)  # not a label; its controller_module finds an import-path controller
         status = {}
         if (d / "run.json").is_file():
             try:
                 status = json.loads((d / "run.json").read_text())
             except (OSError, ValueError) as err:
                 raise ConfigError("RUN_DIR", f"{d}/run.json: {err}") from None
-        items.append((d, mapping, status))
-    if len({p.resolve() for p, _, _ in items}) < len(items):
+        items.append((d, mapping, status, prov))
+    if len({p.resolve() for p, *_ in items}) < len(items):
         raise ConfigError("RUN_DIR", "a run folder is given twice")
-    dirs = [p.name or str(p) for p, _, _ in items]
-    names = _unique(labels([m for _, m, _ in items]) or dirs, [str(p) for p, _, _ in items])
+    dirs = [p.name or str(p) for p, *_ in items]
+    names = _unique(labels([m for _, m, *_ in items]) or dirs, [str(p) for p, *_ in items])
     out = []
-    for (d, mapping, status), label, colour in zip(items, names, case_colours(len(items))):
-        config = experiment_from_mapping(mapping)
+    for (d, mapping, status, prov), label, colour in zip(items, names, case_colours(len(items))):
+        config = experiment_from_mapping({**mapping, "provenance": prov} if prov else mapping, base_dirs=(d,))
         if "events" in status:
             events = [(float(e["time_s"]), e["label"]) for e in status["events"]]
         else:
