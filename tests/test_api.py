@@ -31,5 +31,5 @@ def test_import_tsfnn_does_not_load_mujoco():
 def test_every_example_of_docs_api_md_runs_and_prints_what_it_says(block):
     r = subprocess.run([sys.executable, "-c", block], capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert r.returncode == 0, r.stderr
-    for expected in re.findall(r"^print\(.*\)  # (.+?)(?:;.*)?$", block, re.M):
+    for expected in re.findall(r"^ *print\(.*\)  # (.+?)(?:;.*)?$", block, re.M):
         assert expected in r.stdout, (expected, r.stdout)

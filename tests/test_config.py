@@ -41,6 +41,14 @@ def test_overrides_are_read_as_toml_and_reach_list_items():
     assert cfg.faults[0].K_t_factor == 10.0 and cfg.faults[0].K_a_factor == 50.0
     # a bare word is a string
     assert load_experiment(PAPER, ["controller.type=passive"]).controller.TYPE == "passive"
+    # and an import path; a value that is neither TOML nor a word is an error naming the key
+    assert parse_overrides(["controller.type=mine:Groundhook", "a.b=pkg.mod:C"]) == [
+        ("controller.type", "mine:Groundhook"),
+        ("a.b", "pkg.mod:C"),
+    ]
+    assert parse_overrides(["sim.duration=1.5"]) == [("sim.duration", 1.5)]  # TOML first
+    with pytest.raises(ConfigError, match=r"^sim.integrator: value 'RK 4' is not a TOML value"):
+        parse_overrides(["sim.integrator=RK 4"])
 
 
 def test_setting_a_type_starts_its_table_afresh():

@@ -27,7 +27,7 @@ def load_experiment(path: str | Path, overrides: Mapping[str, Any] | list[str] |
     ``overrides``: ``{"sim.duration": 5.0, "controller.type": "skyhook"}`` (dotted keys, Python values) or the
     command line's ``["sim.duration=5", "controller.type=skyhook"]``. Setting a table's ``type`` starts that table
     afresh, as with ``--set``. An import-path controller's module is looked for on ``sys.path``, then beside
-    ``path``.
+    ``path``, then in the working folder.
     """
     path = Path(path)
     if overrides is None:
@@ -37,7 +37,7 @@ def load_experiment(path: str | Path, overrides: Mapping[str, Any] | list[str] |
     else:
         pairs = parse_overrides(list(overrides))
     data = apply_overrides(read_toml(path), pairs)
-    return experiment_from_mapping(data, base_dirs=(path.parent,))
+    return experiment_from_mapping(data, base_dirs=(path.parent, Path.cwd()))
 
 
 def simulate(

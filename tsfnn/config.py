@@ -636,4 +636,4 @@ def load_experiment(path: str | Path, overrides: list[str] | None = None) -> Exp
     """Read an experiment file, apply ``--set`` overrides, validate. Raises ConfigError."""
     data = read_toml(Path(path))
     data = apply_overrides(data, parse_overrides(overrides or []))
-    return experiment_from_mapping(data, base_dirs=(Path(path).parent,))
+    return experiment_from_mapping(data, base_dirs=(Path(path).parent, Path.cwd()))  # modules: beside it, then here

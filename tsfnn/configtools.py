@@ -224,11 +224,13 @@ def parse_overrides(items: list[str]) -> list[tuple[str, Any]]:
         try:
             value = tomllib.loads(f"v = {raw.strip()}")["v"]
         except tomllib.TOMLDecodeError:
-            # A bare word is taken as a string, so that --set controller.type=passive works too.
-            if raw.strip().replace("_", "").replace("-", "").isalnum():
-                value = raw.strip()
+            # A bare word is taken as a string, so that --set controller.type=passive works too, and an import
+            # path (mine:Groundhook, pkg.mod:Class).
+            word = raw.strip()
+            if word and word.replace("_", "").replace("-", "").replace(".", "").replace(":", "").isalnum():
+                value = word
             else:
-                raise ConfigError(key, f"value {raw.strip()!r} is not a TOML value") from None
+                raise ConfigError(key, f'value {word!r} is not a TOML value (quote a string: "...")') from None
         out.append((key, value))
     return out
 
