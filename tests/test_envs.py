@@ -299,3 +299,13 @@ def test_the_gym_policy_example_runs(tmp_path):
     )
     assert r.returncode == 0, r.stderr
     assert "2000 steps" in r.stdout and (tmp_path / "run" / "metrics.json").is_file()
+    again = subprocess.run(  # the episode's folder names its agent, which does not re-run: one line, exit 2
+        [sys.executable, "-m", "tsfnn.cli", "run", str(tmp_path / "run" / "config.resolved.toml")]
+        + ["--out", str(tmp_path / "again"), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    errors = [line for line in again.stderr.splitlines() if "error" in line]  # after the 2 s run's cut-off warning
+    assert again.returncode == 2 and len(errors) == 1 and "does not re-run" in errors[0], again.stderr
+    assert not (tmp_path / "again").exists()

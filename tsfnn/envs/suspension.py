@@ -83,9 +83,14 @@ class Agent:
     """The controller of an episode: the action of the current step as a force (N), ``held[0]``, which the
     environment writes before each step. With numba its kernel (``compiled_kernel()``, a :class:`tsfnn._numba.Held`
     of the same array) lets the ideal loop run compiled whole around it (tsfnn.sim), bit for bit the Python loop's
-    rows. A run folder of an episode names it as its controller (``tsfnn.envs.suspension:Agent``)."""
+    rows. A run folder of an episode names it as its controller (``tsfnn.envs.suspension:Agent``); such a folder does
+    not re-run (the actions came from outside the run), which ``tsfnn run`` says in one line."""
 
-    def __init__(self):
+    def __init__(self, *built_as_a_controller):
+        if built_as_a_controller:  # (params, plant, control_period): tsfnn run of an episode's config.resolved.toml
+            raise ConfigError(
+                "controller.type", "an agent's episode (tsfnn.envs) does not re-run: its actions came from outside"
+            )
         self.held = np.zeros(1)  # N
         self._kernel = None
         if NUMBA.enabled:
