@@ -85,6 +85,7 @@ def test_a_table_value_is_copied_not_shared():
         (["plant.m_s=-1"], "plant.m_s", "must be > 0"),
         (["plant.ms=400"], "plant.ms", "did you mean 'm_s'"),
         (["sim.control_period=0.0007"], "sim.control_period", "integer multiple"),
+        (["sim.dt=5e-324"], "sim.control_period", "integer multiple"),  # control_period / dt = inf (hypothesis)
         (['sim.integrator="RK5"'], "sim.integrator", "must be one of"),
         (["sim.initial_state=[1, 2]"], "sim.initial_state", "4 items"),
         (['sim.duration="long"'], "sim.duration", "must be a number"),

@@ -83,7 +83,7 @@ class SimConfig:
         require_positive(self, "duration", "dt", "control_period", "divergence_limit")
         ratio = self.control_period / self.dt
         require(
-            abs(ratio - round(ratio)) < 1e-9 * max(1.0, ratio) and round(ratio) >= 1,
+            math.isfinite(ratio) and abs(ratio - round(ratio)) < 1e-9 * max(1.0, ratio) and round(ratio) >= 1,
             "control_period",
             f"must be an integer multiple of sim.dt = {self.dt!r}, got {self.control_period!r}",
         )
@@ -458,7 +458,8 @@ class ExperimentConfig:
         sp = self.sensors.sample_period
         ratio = sp / dt
         require(
-            sp == 0 or (abs(ratio - round(ratio)) < 1e-9 * max(1.0, ratio) and round(ratio) >= 1),
+            sp == 0
+            or (math.isfinite(ratio) and abs(ratio - round(ratio)) < 1e-9 * max(1.0, ratio) and round(ratio) >= 1),
             "sensors.sample_period",
             f"must be 0 or an integer multiple of sim.dt = {dt!r}, got {sp!r}",
         )
