@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from .config import ConfigError
-from .io import atomic_path
+from .io import atomic_path, read_or_refuse
 from .labels import config_hash, labels
 
 __all__ = [
@@ -115,13 +115,9 @@ def _unique(names: list[str], fallback: list[str]) -> list[str]:
 
 
 def _columns(path: Path) -> dict[str, np.ndarray]:
-    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    try:
-        table = pq.read_table(path)
-    except (OSError, ValueError, pa.ArrowException) as err:  # truncated, not Parquet: one line naming the file
-        raise ConfigError(str(path), f"not a readable Parquet file ({' '.join(str(err).split())[:200]})") from None
+    table = read_or_refuse(pq.read_table, path, "not a readable Parquet file")
     return {name: table.column(name).to_numpy() for name in table.column_names}
 
 

@@ -1,5 +1,5 @@
-"""Atomic file output (a file is either absent or whole, even when the process is killed mid-write), and values made
-fit for JSON."""
+"""Atomic file output (a file is either absent or whole, even when the process is killed mid-write), values made
+fit for JSON, and reading a file that may be broken as one line naming it."""
 
 from __future__ import annotations
 
@@ -8,9 +8,11 @@ import math
 import os
 import tempfile
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
-__all__ = ["atomic_path", "atomic_write_text", "atomic_write_bytes", "json_safe"]
+from .configtools import ConfigError
+
+__all__ = ["atomic_path", "atomic_write_text", "atomic_write_bytes", "json_safe", "read_or_refuse"]
 
 
 @contextlib.contextmanager
@@ -63,3 +65,14 @@ def json_safe(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
+
+
+def read_or_refuse(reader: Callable[[Path], Any], path: Path, what: str) -> Any:
+    """``reader(path)``; a file that cannot be read so (missing, truncated, not JSON or Parquet) is a ConfigError
+    naming it: ``<path>: <what> (<the reader's error>)``, one line (exit 2)."""
+    import pyarrow as pa
+
+    try:
+        return reader(path)
+    except (OSError, ValueError, pa.ArrowException) as err:  # JSONDecodeError and ArrowInvalid are ValueErrors
+        raise ConfigError(str(path), f"{what} ({' '.join(str(err).split())[:200]})") from None

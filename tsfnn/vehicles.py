@@ -106,9 +106,8 @@ class _Vehicle:
         self.corner_y = np.array(
             [0.0 if half else (0.5 if c.endswith("l") else -0.5) * track[f] for c, f in zip(corners, front)]
         )
-        axle = lambda key: np.array([getattr(v, f"{key}_{'front' if f else 'rear'}") for f in front])  # noqa: E731
-        self.m_us = axle("m_us")
-        self.nominal = {k: axle(k) for k in COEFFICIENTS}  # (n_c,) each
+        self.m_us = np.array([v.corner_value("m_us", c) for c in corners])
+        self.nominal = {k: np.array([v.corner_value(k, c) for c in corners]) for k in COEFFICIENTS}  # (n_c,) each
         #: the chassis' masses: the sprung mass, then the pitch (and roll) inertia; the half car is the left half
         self.m_body = v.m_s / 2 if half else v.m_s
         self.inertia = (v.I_yy / 2,) if half else (v.I_yy, v.I_xx)

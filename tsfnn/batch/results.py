@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from ..config import CORNERS, ConfigError
-from ..io import atomic_path, json_safe
+from ..io import atomic_path, json_safe, read_or_refuse
 from .sweep import Case, _lookup
 
 #: The columns every results table starts with, in order. Per row, ``case_id`` is the configuration's hash
@@ -176,14 +176,14 @@ def read_results(out_dir: str | Path):
             raise ConfigError(str(resolved), f"not a batch's sweep.resolved.toml ({err})") from None
         case_files = [f for f in case_files if f.stem in ids]
     if results.is_file():
-        table = _read(pq.read_table, results, "not a Parquet results table")
+        table = read_or_refuse(pq.read_table, results, "not a Parquet results table")
         if {f.stem for f in case_files} <= set(table.column("case_id").to_pylist()):
             return table
     if not case_files and not results.is_file():
         raise ConfigError(str(out_dir), "no results.parquet and no cases/*.json: not a batch folder")
     rows, keys, seed_keys = [], {}, []
     for f in case_files:
-        rec = _read(lambda path: json.loads(path.read_text()), f, "not a tsfnn case file")
+        rec = read_or_refuse(lambda path: json.loads(path.read_text()), f, "not a tsfnn case file")
         if not isinstance(rec, dict) or "row" not in rec:
             raise ConfigError(str(f), "not a tsfnn case file (no row)")
         rows.append(rec["row"])
@@ -202,13 +202,3 @@ def read_rows(out_dir: str | Path, columns: Iterable[str] = (), of: str = "") ->
         what = f"a batch of {of}" if of else "the batch expected"
         raise ConfigError(str(out_dir), f"not {what}: its results have no {', '.join(missing)}")
     return table.to_pylist()
-
-
-def _read(reader, path: Path, what: str):
-    """``reader(path)``, a file that cannot be read as one line naming it (ConfigError, exit 2)."""
-    import pyarrow as pa
-
-    try:
-        return reader(path)
-    except (OSError, ValueError, pa.ArrowException) as err:  # JSONDecodeError is a ValueError
-        raise ConfigError(str(path), f"{what} ({' '.join(str(err).split())[:200]})") from None
