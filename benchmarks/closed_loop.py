@@ -62,7 +62,7 @@ def bare_loop_s(config) -> float:
 
 def bare_compiled_s(config) -> float | None:
     """Wall time of the bare loop compiled with numba (mj_step called from C), or None where it cannot run."""
-    from tsfnn.controllers.tsfnn import NUMBA
+    from tsfnn.controllers.fuzzy_neural.controller import NUMBA
 
     if not NUMBA.available:
         return None
@@ -159,7 +159,7 @@ def _table(base, repeats: int, durations) -> float:
         cfg = load_experiment(PAPER, [f"controller.type={label}"])
         bare_d, wall = interleaved(cfg, repeats)
         _row(label + " (20 s)", n, bare_d, wall)
-    from tsfnn.controllers.tsfnn import NUMBA
+    from tsfnn.controllers.fuzzy_neural.controller import NUMBA
 
     for rules, label in (("grid", "tsfnn grid (3125 rules)"), ("diagonal", "tsfnn diagonal (5 rules)")):
         loops = [(True, "")]
@@ -293,7 +293,7 @@ def main() -> None:
     repeats = 1 if args.quick else args.repeats
     durations = (5.0, 20.0) if args.quick else (5.0, 20.0, 80.0)
 
-    from tsfnn.controllers.tsfnn import NUMBA
+    from tsfnn.controllers.fuzzy_neural.controller import NUMBA
 
     backend = "numba kernel" if NUMBA.enabled else "numpy (numba not installed or TSFNN_NUMBA=0)"
     print(

@@ -74,8 +74,8 @@ def linear_zoh_radius(k_over_gamma: float, control_period: float, faulted: bool 
     from scipy.linalg import expm
 
     from tsfnn.config import PlantConfig
-    from tsfnn.controllers.tsfnn import pseudo_inverse
-    from tsfnn.reference import plant_matrices
+    from tsfnn.controllers.fuzzy_neural.controller import pseudo_inverse
+    from tsfnn.linear_model import plant_matrices
 
     A, B, _ = plant_matrices(PlantConfig(), {"K_a": 50.0, "K_t": 50.0} if faulted else None)
     M = np.zeros((5, 5))

@@ -53,7 +53,7 @@ def paper_config(controller: str):
     data = dict(PAPER)
     if controller == "auto":
         try:
-            import tsfnn.controllers.tsfnn  # noqa: F401
+            import tsfnn.controllers.fuzzy_neural.controller  # noqa: F401
 
             controller = "tsfnn"
         except ImportError:

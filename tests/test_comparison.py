@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from tsfnn.batch import case_id, load_sweep, run_batch
+from tsfnn.case_labels import case_labels, run_label
 from tsfnn.cli import main as cli_main
 from tsfnn.comparison import COMPARISON_FILE, batch_cases, run_folder_cases, write_comparison
 from tsfnn.config import experiment_from_mapping, to_mapping
-from tsfnn.labels import labels, run_label
 from tsfnn.recording import write_recording
 from tsfnn.runfolder import write_run
 from tsfnn.sim import simulate
@@ -101,7 +101,7 @@ def test_labels_say_what_differs_in_words():
     base = to_mapping(experiment_from_mapping(BASE))
     with_type = [dict(base, controller=c) for c in CONTROLLERS]
     # Each controller's own keys (skyhook's c_sky, tsfnn's k) differ from the others' but say nothing: the type does.
-    assert labels([to_mapping(experiment_from_mapping(m)) for m in with_type]) == ["passive", "skyhook", "tsfnn"]
+    assert case_labels([to_mapping(experiment_from_mapping(m)) for m in with_type]) == ["passive", "skyhook", "tsfnn"]
     iso = [
         to_mapping(
             experiment_from_mapping(
@@ -110,17 +110,17 @@ def test_labels_say_what_differs_in_words():
         )
         for c, rc, s in (("skyhook", "C", 3), ("skyhook", "D", 3), ("lqr", "C", 4))
     ]
-    assert labels(iso) == ["skyhook, ISO C, seed 3", "skyhook, ISO D, seed 3", "lqr, ISO C, seed 4"]
+    assert case_labels(iso) == ["skyhook, ISO C, seed 3", "skyhook, ISO D, seed 3", "lqr, ISO C, seed 4"]
     gains = [to_mapping(experiment_from_mapping({"controller": {"type": "tsfnn", "k": k}})) for k in (0.0, 10.0)]
-    assert labels(gains) == ["k = 0", "k = 10"]
+    assert case_labels(gains) == ["k = 0", "k = 10"]
     faults = [to_mapping(experiment_from_mapping(dict(BASE, faults=f))) for f in ([], BASE["faults"])]
-    assert labels(faults) == ["no fault", "fault K_a x50, K_t x50 at 0.6 s"]
-    assert labels([base, base]) is None and labels([base]) is None  # nothing differs: the caller's fallback
+    assert case_labels(faults) == ["no fault", "fault K_a x50, K_t x50 at 0.6 s"]
+    assert case_labels([base, base]) is None and case_labels([base]) is None  # nothing differs: the caller's fallback
     assert run_label(experiment_from_mapping(BASE)) == "tsfnn, bump, fault K_a x50, K_t x50 at 0.6 s"
 
 
 def test_the_config_hash_is_the_batch_case_id():
-    from tsfnn.labels import config_hash
+    from tsfnn.case_labels import config_hash
 
     for m in (BASE, {"controller": {"type": "skyhook", "c_sky": 1234.5}}, {"road": {"type": "iso8608", "seed": 7}}):
         config = experiment_from_mapping(m)

@@ -72,8 +72,73 @@ def test_importing_the_controllers_loads_neither_mujoco_nor_numba_nor_the_law():
 
     code = (
         "import sys, tsfnn.controllers, tsfnn.controllers.base; "
-        "print(sorted(m for m in ('mujoco', 'numba', 'tsfnn.controllers.tsfnn', 'tsfnn._numba') if m in sys.modules))"
+        "heavy = ('mujoco', 'numba', 'tsfnn.controllers.fuzzy_neural.controller', 'tsfnn._numba'); "
+        "print(sorted(m for m in heavy if m in sys.modules))"
     )
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root).stdout
     assert out.strip() == "[]"
+
+
+# ------------------------------------------------------------------ the declared protocol
+
+
+def test_the_protocol_gives_a_subclass_its_optional_members_and_accepts_a_duck_typed_object():
+
+    class Mine(Controller):
+        def compute(self, t, x, u_prev):
+            return 1.0
+
+    class Duck:  # no base class: compute alone is the contract
+        def compute(self, t, x, u_prev):
+            return 2.0
+
+    mine = Mine()
+    mine.reset()
+    mine.close()
+    assert mine.signal_names == () and mine.signals().shape == (0,)
+    assert isinstance(mine, Controller)
+    assert not isinstance(
+        Duck(), Controller
+    )  # the protocol names the optional members too; the loop does not need them
+    cfg = experiment_from_mapping({"sim": {"duration": 0.01}})
+    assert np.all(simulate(cfg, controller=Duck())["u_cmd"] == 2.0)
+
+
+CLOSING = """
+CLOSED = []
+
+class Closing:
+    def __init__(self, params, plant, control_period):
+        self.raise_at = params.get("raise_at", -1.0)
+
+    def compute(self, t, x, u_prev):
+        if 0 <= self.raise_at <= t:
+            raise RuntimeError("boom")
+        return 0.0
+
+    def close(self):
+        CLOSED.append(1)
+"""
+
+
+def test_a_run_closes_the_controller_it_built_once_also_after_a_failure_and_never_one_it_was_given(tmp_path):
+    import sys
+
+    (tmp_path / "closing_ctl.py").write_text(CLOSING)
+    sys.path.insert(0, str(tmp_path))
+    try:
+        import closing_ctl
+
+        ok = experiment_from_mapping({"sim": {"duration": 0.02}, "controller": {"type": "closing_ctl:Closing"}})
+        assert simulate(ok).divergence is None and closing_ctl.CLOSED == [1]
+        bad = experiment_from_mapping(
+            {"sim": {"duration": 0.02}, "controller": {"type": "closing_ctl:Closing", "raise_at": 0.005}}
+        )
+        assert "RuntimeError" in simulate(bad).divergence.reason and closing_ctl.CLOSED == [1, 1]
+        given = closing_ctl.Closing({}, None, 0.001)
+        simulate(ok, controller=given)
+        assert closing_ctl.CLOSED == [1, 1]  # the caller's object: the caller closes it
+    finally:
+        sys.path.remove(str(tmp_path))
+        sys.modules.pop("closing_ctl", None)

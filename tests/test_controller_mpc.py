@@ -13,7 +13,7 @@ import scipy.linalg
 
 from tsfnn.config import ConfigError, PlantConfig, experiment_from_mapping
 from tsfnn.controllers import Controller, build_controller, controller_config_from_mapping, lqr, mpc
-from tsfnn.reference import plant_matrices
+from tsfnn.linear_model import plant_matrices
 from tsfnn.road import make_road
 from tsfnn.sim import simulate
 

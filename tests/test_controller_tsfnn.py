@@ -1,5 +1,5 @@
-"""tsfnn.controllers.tsfnn: the paper's control law (17), compensator (19)-(20), update law (21), in and out of the
-loop."""
+"""tsfnn.controllers.fuzzy_neural.controller: the paper's control law (17), compensator (19)-(20), update law
+(21), in and out of the loop."""
 
 from __future__ import annotations
 
@@ -11,8 +11,9 @@ import pytest
 from scipy.linalg import solve_continuous_lyapunov
 
 from tsfnn.config import ConfigError, PlantConfig, dumps_toml, experiment_from_mapping, to_mapping
-from tsfnn.controllers import build_controller, tsfnn
-from tsfnn.reference import A_HAT_SIGNALS
+from tsfnn.controllers import build_controller
+from tsfnn.controllers.fuzzy_neural import controller as tsfnn
+from tsfnn.linear_model import A_HAT_SIGNALS
 from tsfnn.sim import simulate
 
 PLANT = PlantConfig()

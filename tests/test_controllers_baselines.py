@@ -8,8 +8,8 @@ import scipy.linalg
 
 from tsfnn.config import ConfigError, PlantConfig, experiment_from_mapping
 from tsfnn.controllers import backstepping, build_controller, controller_config_from_mapping, lqr
+from tsfnn.linear_model import plant_matrices
 from tsfnn.metrics import compute_metrics
-from tsfnn.reference import plant_matrices
 from tsfnn.sim import simulate
 
 X0 = [0.02, 0.02, 0.02, 0.02]

@@ -61,7 +61,8 @@ def _experiment(folder: Path, controller: str, duration: float = 0.5, module: st
 def test_the_built_ins_are_the_entry_points_of_the_installed_package():
     eps = {ep.name: ep.value for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
     assert {name: eps.get(name) for name in CONTROLLER_TYPES} == {
-        name: f"tsfnn.controllers.{name}" for name in CONTROLLER_TYPES
+        name: "tsfnn.controllers.fuzzy_neural.controller" if name == "tsfnn" else f"tsfnn.controllers.{name}"
+        for name in CONTROLLER_TYPES
     }
     for name in CONTROLLER_TYPES:
         assert controller_config_from_mapping({"type": name}).TYPE == name

@@ -102,7 +102,7 @@ def test_a_zero_force_episode_is_the_passive_run_bit_for_bit():
 
 
 def _compiled_loop_here():
-    from tsfnn._speed import NUMBA
+    from tsfnn.numba_switch import NUMBA
 
     if not NUMBA.enabled:
         return False
@@ -115,7 +115,7 @@ def _compiled_loop_here():
 def test_an_ideal_episode_runs_compiled_and_is_the_python_loops_bit_for_bit(monkeypatch):
     """A varying action with a tire fault inside a period (row 401): the compiled loop around the held action, and
     its compiled reward terms, give the rows, observations, rewards and infos of the Python loop exactly."""
-    from tsfnn._speed import NUMBA
+    from tsfnn.numba_switch import NUMBA
 
     overrides = {**SHORT, "faults": [{"time": 0.2005, "K_t_factor": 3.0, "C_t_factor": 2.0}]}
     actions = np.sin(np.arange(500) * 0.05).astype(np.float32)

@@ -17,7 +17,7 @@ from tsfnn import sim as sim_mod
 from tsfnn.config import PlantConfig, experiment_from_mapping
 from tsfnn.controllers import build_controller
 from tsfnn.controllers import hinf as hinf_mod
-from tsfnn.controllers import tsfnn as tsfnn_mod
+from tsfnn.controllers.fuzzy_neural import controller as tsfnn_mod
 
 pytest.importorskip("numba")
 from tsfnn import _numba  # noqa: E402
@@ -33,7 +33,7 @@ pytestmark = pytest.mark.skipif(
 def spy(monkeypatch):
     """Counts the runs that went through the compiled loop."""
     calls = []
-    real = sim_mod._CompiledChunks.offer.__func__
+    real = sim_mod._CompiledChunks.for_simulation.__func__
 
     def counted(cls, sim):
         impl = real(cls, sim)
@@ -41,17 +41,19 @@ def spy(monkeypatch):
             calls.append(1)
         return impl
 
-    monkeypatch.setattr(sim_mod._CompiledChunks, "offer", classmethod(counted))
+    monkeypatch.setattr(sim_mod._CompiledChunks, "for_simulation", classmethod(counted))
     return calls
 
 
 def _both(cfg, monkeypatch, controller_factory=None, progress=None):
     """(compiled, python) trajectories and controllers of one config."""
     out = []
-    offer = sim_mod._CompiledChunks.__dict__["offer"]  # the spy's, when there is one
+    built = sim_mod._CompiledChunks.__dict__["for_simulation"]  # the spy's, when there is one
     for enabled in (True, False):
         # off: the Python loop around the same compiled kernel
-        monkeypatch.setattr(sim_mod._CompiledChunks, "offer", offer if enabled else classmethod(lambda cls, sim: None))
+        monkeypatch.setattr(
+            sim_mod._CompiledChunks, "for_simulation", built if enabled else classmethod(lambda cls, sim: None)
+        )
         if controller_factory is not None:
             ctrl = controller_factory()
         else:
@@ -196,7 +198,7 @@ def test_the_environment_switch_turns_numba_off():
     import sys
 
     code = (
-        "import sys; from tsfnn.config import PlantConfig; from tsfnn.controllers import tsfnn as m; "
+        "import sys; from tsfnn.config import PlantConfig; from tsfnn.controllers.fuzzy_neural import controller as m; "
         "c = m.TSFNNController(m.Config(), PlantConfig(), 0.001); "
         "print(m.NUMBA.available, m.NUMBA.enabled, c.backend, c.compiled_kernel(), 'numba' in sys.modules)"
     )
@@ -318,7 +320,8 @@ def test_unset_switch_runs_numba_only_for_runs_long_enough(tmp_path):
 
     code = (
         "import sys, numpy as np; from tsfnn.config import load_experiment; from tsfnn.sim import Simulation; "
-        "from tsfnn.controllers import tsfnn as m; from tsfnn._speed import NUMBA_MIN_PERIODS as n; "
+        "from tsfnn.controllers.fuzzy_neural import controller as m; "
+        "from tsfnn.numba_switch import NUMBA_MIN_PERIODS as n; "
         f" short = load_experiment({str(PAPER)!r}, overrides=['sim.duration=0.2']); "
         "s = Simulation(short); s.run(); np.save(sys.argv[1], s.trajectory()['u']); "
         "print(s.controller.backend, s.compiled, 'numba' in sys.modules); "

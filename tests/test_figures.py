@@ -7,7 +7,7 @@ import pytest
 
 from tsfnn.config import experiment_from_mapping
 from tsfnn.figures import write_comparison_figures, write_run_figures, zoom_window
-from tsfnn.reference import A_HAT_SIGNALS
+from tsfnn.linear_model import A_HAT_SIGNALS
 from tsfnn.sim import simulate
 
 RUN_FILES = {

@@ -1,4 +1,4 @@
-"""tsfnn.fuzzy: memberships, rule bases and the normalised firing strengths of eq. (9)."""
+"""tsfnn.controllers.fuzzy_neural.fuzzy: memberships, rule bases and the normalised firing strengths of eq. (9)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tsfnn.fuzzy import (
+from tsfnn.controllers.fuzzy_neural.fuzzy import (
     DEFAULT_RANGE,
     N_INPUTS,
     N_TERMS,
@@ -75,7 +75,8 @@ def test_firing_strengths_sum_to_one(z, kind, membership, small):
 
 
 def _explicit_eq9(partition: Partition, z: np.ndarray) -> np.ndarray:
-    """Eq. (9) with plain loops, independent of tsfnn.fuzzy's rule tables: rules in itertools.product order."""
+    """Eq. (9) with plain loops, independent of tsfnn.controllers.fuzzy_neural.fuzzy's rule tables: rules in
+    itertools.product order."""
     mu = partition.memberships(z)
     strengths = []
     for rule in itertools.product(range(N_TERMS), repeat=N_INPUTS):

@@ -1,13 +1,13 @@
-"""tsfnn.identification against theory, outside MuJoCo: a pure linear plant with a known A, sampled exactly
-(scipy's expm) with the force held over each period, as the loop holds it."""
+"""tsfnn.controllers.fuzzy_neural.identification against theory, outside MuJoCo: a pure linear plant with a known
+A, sampled exactly (scipy's expm) with the force held over each period, as the loop holds it."""
 
 import numpy as np
 import pytest
 from scipy.linalg import expm
 
 from tsfnn.config import PlantConfig
-from tsfnn.identification import WindowLeastSquares, one_period_regression
-from tsfnn.reference import plant_matrices
+from tsfnn.controllers.fuzzy_neural.identification import WindowLeastSquares, one_period_regression
+from tsfnn.linear_model import plant_matrices
 
 DT = 0.001  # s, the paper scenario's control period
 
@@ -114,7 +114,7 @@ def test_bad_arguments(n, cond):
 
 from tsfnn.config import ConfigError, load_experiment  # noqa: E402
 from tsfnn.controllers import build_controller  # noqa: E402
-from tsfnn.reference import identification_error  # noqa: E402
+from tsfnn.linear_model import identification_error  # noqa: E402
 from tsfnn.sim import simulate  # noqa: E402
 
 PAPER = __import__("pathlib").Path(__file__).resolve().parents[1] / "experiments" / "paper.toml"

@@ -139,7 +139,14 @@ def test_a_run_imports_only_what_it_needs():
     assert out.returncode == 0, out.stderr
     loaded = set(out.stdout.split())
     assert "tsfnn.sim" in loaded and "tsfnn.metrics" in loaded  # the run did run
-    for name in ("rerun", "matplotlib", "scipy.signal", "pandas", "tsfnn.controllers.tsfnn", "tsfnn.recording"):
+    for name in (
+        "rerun",
+        "matplotlib",
+        "scipy.signal",
+        "pandas",
+        "tsfnn.controllers.fuzzy_neural.controller",
+        "tsfnn.recording",
+    ):
         assert name not in loaded, name
 
 

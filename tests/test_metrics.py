@@ -13,6 +13,7 @@ import pytest
 from scipy.signal import sosfilt, sosfreqz
 
 from tsfnn.config import CORNERS, experiment_from_mapping
+from tsfnn.linear_model import A_HAT_SIGNALS, state_matrix
 from tsfnn.metrics import (
     ROTATION_FACTORS,
     compute_metrics,
@@ -28,9 +29,8 @@ from tsfnn.metrics import (
     wk_sos,
     wk_weighting,
 )
-from tsfnn.reference import A_HAT_SIGNALS, state_matrix
-from tsfnn.results import vehicle_columns
 from tsfnn.sim import COLUMNS, Trajectory
+from tsfnn.trajectory import vehicle_columns
 
 DT = 0.0005  # s
 
@@ -245,7 +245,7 @@ def test_identification_error_at_the_end():
 def test_identification_error_is_the_frobenius_norm_of_the_stacked_matrices():
     """Against the plain (n, 4, 4) computation, on a real T-S FNN run whose springs break halfway."""
     from tsfnn.config import load_experiment
-    from tsfnn.reference import identification_error
+    from tsfnn.linear_model import identification_error
     from tsfnn.sim import simulate
 
     paper = Path(__file__).resolve().parents[1] / "experiments" / "paper.toml"
@@ -420,7 +420,8 @@ def vehicle_config(kind: str, duration: float = 40.0):
 
 
 def vehicle_trajectory(cfg, **cols) -> Trajectory:
-    """The columns of cfg's vehicle (tsfnn.results.vehicle_columns): given ones, zeros elsewhere, static tire loads."""
+    """The columns of cfg's vehicle (tsfnn.trajectory.vehicle_columns): given ones, zeros elsewhere, static tire
+    loads."""
     kind = cfg.vehicle.type
     n = cfg.sim.n_steps
     t = np.arange(n) * DT

@@ -11,8 +11,8 @@ import scipy.linalg
 from tsfnn import analysis
 from tsfnn.config import ConfigError, MismatchConfig, PlantConfig, experiment_from_mapping
 from tsfnn.controllers import lqr
+from tsfnn.linear_model import state_matrix
 from tsfnn.metrics import compute_metrics
-from tsfnn.reference import state_matrix
 from tsfnn.sim import Simulation, simulate
 
 PLANT = PlantConfig()

@@ -9,8 +9,8 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from tsfnn.config import PlantConfig, SimConfig, experiment_from_mapping
+from tsfnn.linear_model import plant_matrices
 from tsfnn.plant import MODEL_PATH, QuarterCar
-from tsfnn.reference import plant_matrices
 from tsfnn.road import RoadConfig, make_road
 from tsfnn.sim import COLUMNS, simulate
 

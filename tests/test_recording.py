@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from tsfnn.config import experiment_from_mapping
+from tsfnn.linear_model import A_HAT_SIGNALS
 from tsfnn.plant import QuarterCar
 from tsfnn.recording import NoDisplayError, recording_path, view, write_recording
-from tsfnn.reference import A_HAT_SIGNALS
 from tsfnn.sim import simulate
 
 rerun_chunk = pytest.importorskip("rerun.chunk")

@@ -14,11 +14,11 @@ from tsfnn.cli import main
 from tsfnn.config import (
     ConfigError,
     config_hash,
-    cut_off,
     dumps_toml,
     experiment_from_mapping,
     load_experiment,
     to_mapping,
+    unreached_events,
 )
 from tsfnn.sim import COLUMNS
 from tsfnn.tablemeta import TRAJECTORY_UNITS, read_table_metadata
@@ -240,7 +240,7 @@ def test_a_duration_that_cuts_off_events_warns_in_one_line_and_lists_none_past_t
     for what in ("bump", "pothole", "faults.0"):
         assert what in warnings[0]
     assert json.loads((out / "run.json").read_text())["events"] == []
-    assert cut_off(load_experiment(PAPER)) == []
+    assert unreached_events(load_experiment(PAPER)) == []
 
 
 @pytest.mark.parametrize("time_s, applied", [(0.0095, True), (0.0098, False)])
@@ -252,7 +252,7 @@ def test_a_fault_after_the_last_row_is_neither_listed_nor_applied_and_warned_of(
     traj = simulate(cfg)
     assert (traj["K_a"][-1] == 50 * cfg.plant.K_a) == applied
     assert any(label.startswith("fault") for _, label in traj.events) == applied
-    assert ("faults.0 at 0.0098 s" in cut_off(cfg)) != applied  # beside the road features at 10 s
+    assert ("faults.0 at 0.0098 s" in unreached_events(cfg)) != applied  # beside the road features at 10 s
 
 
 @pytest.mark.parametrize("sweep", ["sweep_iso.toml", "compare_iso.toml", "sweep_seeds.toml"])

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from tsfnn.config import PlantConfig, load_experiment
-from tsfnn.controllers import tsfnn as tsfnn_mod
-from tsfnn.reference import A_HAT_SIGNALS
+from tsfnn.controllers.fuzzy_neural import controller as tsfnn_mod
+from tsfnn.linear_model import A_HAT_SIGNALS
 from tsfnn.sim import simulate
 
 PAPER = Path(__file__).resolve().parents[1] / "experiments" / "paper.toml"
@@ -40,7 +40,7 @@ def _pair(**options):
     "options",
     [
         # the ranges hold the random inputs: far beyond them the literal eq. (9) of the reference underflows to
-        # 0/0 (tsfnn.fuzzy.RuleBase.firing_reference)
+        # 0/0 (tsfnn.controllers.fuzzy_neural.fuzzy.RuleBase.firing_reference)
         {"eta": 500.0, "k": 1.0, "gamma": 1.0, "ranges": [[-0.1, 0.1], [-1, 1], [-0.1, 0.1], [-2, 2], [-3000, 3000]]},
         {
             "eta": 500.0,

@@ -9,8 +9,8 @@ from scipy.linalg import expm
 from tsfnn.config import PlantConfig, SimConfig, experiment_from_mapping
 from tsfnn.controllers import build_controller
 from tsfnn.controllers.base import PerCorner
+from tsfnn.linear_model import plant_matrices
 from tsfnn.plant import QuarterCar
-from tsfnn.reference import plant_matrices
 from tsfnn.sim import simulate
 
 

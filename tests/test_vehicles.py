@@ -25,8 +25,8 @@ from tsfnn.config import (
     to_mapping,
 )
 from tsfnn.controllers import CONTROLLER_TYPES
-from tsfnn.results import vehicle_columns
 from tsfnn.sim import simulate
+from tsfnn.trajectory import vehicle_columns
 from tsfnn.vehicles import FullCar, HalfCar, exact_per_step, linearise_fd, trajectory_state
 
 KINDS = {"half_car": (HalfCar, 8, "f"), "full_car": (FullCar, 14, "fl")}

@@ -11,7 +11,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from tsfnn.config import ExperimentConfig, FaultConfig, SimConfig
-from tsfnn.results import Trajectory
+from tsfnn.trajectory import Trajectory
 
 CORNERS = {"half_car": ("f", "r"), "full_car": ("fl", "fr", "rl", "rr")}
 

@@ -1,7 +1,7 @@
 """All numba code of tsfnn: the controllers' kernels and the ideal closed loop compiled around them.
 
 Private. Imported only when a controller with a kernel is built with numba installed (the T-S FNN grid, ``hinf``,
-the Gymnasium environment's agent; ``tsfnn._speed.NUMBA``) and by the loop that runs it (``tsfnn.sim``); MuJoCo is
+the Gymnasium environment's agent; ``tsfnn.numba_switch.NUMBA``) and by the loop that runs it (``tsfnn.sim``); MuJoCo is
 not imported here at import time (the loop binds ``mj_step`` on first use, :func:`closed_loop`). numba is optional
 (the ``speed`` extra); ``TSFNN_NUMBA=0`` turns it off (the numpy paths run; the tests compare the two).
 

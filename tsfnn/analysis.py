@@ -39,7 +39,7 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
-from .reference import plant_matrices
+from .linear_model import plant_matrices
 
 __all__ = [
     "LinearController",

@@ -157,12 +157,12 @@ def _check_out_dir(path: str) -> Path:
 
 
 def _cmd_run(args) -> int:
-    from .config import changed_controller_source, cut_off, load_experiment
+    from .config import changed_controller_source, load_experiment, unreached_events
     from .runfolder import check_run_folder
 
     config = load_experiment(args.experiment, args.overrides)
     out = check_run_folder(_check_out_dir(args.out), args.overwrite)
-    missed = cut_off(config)
+    missed = unreached_events(config)
     if missed:
         print(
             f"tsfnn: warning: sim.duration = {config.sim.duration:g} s ends before {', '.join(missed)}: not simulated",

@@ -15,7 +15,7 @@ rerun's viewer shows one recording at a time, so a comparison cannot be several 
 Each case's subtree is written by :func:`tsfnn.recording.log_run`, the step that writes a run recording, under the
 prefix ``/cases/<case_id>``; only the series names (led by the label) and colours (one per case) differ.
 
-The label of a case says in words what differs between the cases compared (:func:`tsfnn.labels.labels`):
+The label of a case says in words what differs between the cases compared (:func:`tsfnn.case_labels.labels`):
 "skyhook, ISO C, seed 3". Its colour (:func:`case_colours`) is the same in every view of the comparison and in the
 report's side-by-side figures.
 """
@@ -32,9 +32,9 @@ from typing import Any
 
 import numpy as np
 
+from .case_labels import case_labels, config_hash
 from .config import ConfigError
 from .io import atomic_path, read_or_refuse
-from .labels import config_hash, labels
 
 __all__ = [
     "CaseRun",
@@ -175,7 +175,7 @@ def batch_cases(out_dir: str | Path) -> tuple[list[CaseRun], list[str]]:
                 f"`{r['case_id']}` ({r.get('name') or r['config'].get('controller', {}).get('type', '?')}):"
                 f" left out, {r.get('status', '?')}: {why}"
             )
-    names = labels([r["config"] for r in kept]) or [
+    names = case_labels([r["config"] for r in kept]) or [
         r.get("name") or r["config"].get("controller", {}).get("type", "?") for r in kept
     ]
     names = _unique(names, [r["case_id"][:8] for r in kept])
@@ -216,7 +216,7 @@ def run_folder_cases(folders: list[str | Path]) -> list[CaseRun]:
     if len({p.resolve() for p, *_ in items}) < len(items):
         raise ConfigError("RUN_DIR", "a run folder is given twice")
     dirs = [p.name or str(p) for p, *_ in items]
-    names = _unique(labels([m for _, m, *_ in items]) or dirs, [str(p) for p, *_ in items])
+    names = _unique(case_labels([m for _, m, *_ in items]) or dirs, [str(p) for p, *_ in items])
     out = []
     for (d, mapping, status, prov), label, colour in zip(items, names, case_colours(len(items))):
         config = experiment_from_mapping({**mapping, "provenance": prov} if prov else mapping, base_dirs=(d,))

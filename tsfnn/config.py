@@ -54,7 +54,7 @@ __all__ = [
     "apply_overrides",
     "experiment_from_mapping",
     "config_hash",
-    "cut_off",
+    "unreached_events",
     "to_mapping",
     "dumps_toml",
     "require",
@@ -340,7 +340,7 @@ class VehicleConfig:
             value = getattr(self, name)
             require(value >= 0, name, f"must be >= 0, got {value!r}")
         default = VehicleConfig(type=self.type)
-        for name in self.meaningless():
+        for name in self.unused_keys():
             require(
                 getattr(self, name) == getattr(default, name),
                 name,
@@ -348,7 +348,7 @@ class VehicleConfig:
                 + (": its parameters are [plant]" if self.type == "quarter_car" else ""),
             )
 
-    def meaningless(self) -> tuple[str, ...]:
+    def unused_keys(self) -> tuple[str, ...]:
         """The keys that mean nothing for this type."""
         keys = tuple(f.name for f in dataclasses.fields(self) if f.name != "type")
         if self.type == "quarter_car":
@@ -356,7 +356,7 @@ class VehicleConfig:
         return self._NOT_HALF if self.type == "half_car" else ()
 
     def resolved_keys(self) -> tuple[str, ...]:
-        skip = set(self.meaningless())
+        skip = set(self.unused_keys())
         return tuple(f.name for f in dataclasses.fields(self) if f.name not in skip)
 
     @property
@@ -611,7 +611,7 @@ def experiment_from_mapping(data: dict[str, Any], *, base_dirs: tuple[Path, ...]
     return from_mapping(ExperimentConfig, kwargs)
 
 
-def cut_off(config: ExperimentConfig) -> list[str]:
+def unreached_events(config: ExperimentConfig) -> list[str]:
     """The road features and faults the configuration asks for that begin at or after the end of the run.
 
     They are never simulated (a ``--set sim.duration=5`` on the paper's scenario drops the rock, the pothole and the

@@ -25,8 +25,8 @@ import math
 
 import numpy as np
 
-from .reference import state_matrix
-from .results import Divergence, Trajectory
+from .linear_model import state_matrix
+from .trajectory import Divergence, Trajectory
 
 __all__ = ["STABILITY_LIMITS", "coefficients_at", "stiffest_mode", "stability_hint", "diagnose"]
 

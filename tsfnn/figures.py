@@ -59,8 +59,8 @@ from matplotlib.figure import Figure
 
 from .config import CORNER_WORDS, CORNERS
 from .io import atomic_path
-from .reference import A_HAT_SIGNALS, identification_error, state_matrix
-from .results import vehicle_of
+from .linear_model import A_HAT_SIGNALS, identification_error, state_matrix
+from .trajectory import vehicle_of
 
 __all__ = [
     "write_run_figures",

@@ -125,7 +125,7 @@ import math
 import numpy as np
 
 from .config import CORNERS
-from .results import vehicle_of
+from .trajectory import vehicle_of
 
 __all__ = [
     "compute_metrics",
@@ -497,7 +497,7 @@ def compute_metrics(
         out[f"u_tv_{_tag(chatter_window)}_Nps"] = total_variation_rate(u[m], chatter_window[1] - chatter_window[0])
 
     # Identification error ||sum_i w_i A_i - A||_F at the last row (entries in 1/s and 1/s^2), and relative to ||A||_F.
-    from .reference import A_HAT_SIGNALS, identification_error
+    from .linear_model import A_HAT_SIGNALS, identification_error
 
     if all(name in traj.signals for name in A_HAT_SIGNALS):
         err = identification_error(traj, plant)
@@ -524,7 +524,7 @@ def _weighted_metrics(prefix: str, x: np.ndarray, name: str, dt: float, method: 
 
 #: The corners of the half and the full car (the suffix of their columns and metrics).
 VEHICLE_CORNERS = {kind: CORNERS[kind] for kind in ("half_car", "full_car")}
-#: Which vehicle a trajectory is: ``config.vehicle.type``, else what the columns hold (tsfnn.results).
+#: Which vehicle a trajectory is: ``config.vehicle.type``, else what the columns hold (tsfnn.trajectory).
 vehicle_type = vehicle_of
 
 
@@ -599,7 +599,7 @@ def vehicle_metrics(traj, config, *, wk_method: str = "bilinear") -> dict[str, f
 
 def _a_norm_last(c, plant) -> float:
     """||A||_F of eq. (4) with the coefficients of the last row."""
-    from .reference import state_matrix
+    from .linear_model import state_matrix
 
     A = state_matrix(plant.m_s, plant.m_us, c["K_a"][-1], c["C_a"][-1], c["K_t"][-1], c["C_t"][-1])
     return float(np.linalg.norm(A))

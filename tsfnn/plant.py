@@ -53,7 +53,7 @@ import mujoco
 import numpy as np
 
 from .config import ActuatorConfig, PlantConfig, SimConfig, SuspensionConfig, TireConfig
-from .reference import input_matrix, road_matrix, state_matrix
+from .linear_model import input_matrix, road_matrix, state_matrix
 
 __all__ = ["QuarterCar", "MODEL_PATH", "COEFFICIENTS", "IMPEDANCE", "quiet_mujoco_log"]
 

@@ -122,7 +122,7 @@ SIGNALS: dict[str, SignalInfo] = {
     "C_t": SignalInfo("C_t tire damping", "N s/m", (152, 223, 138), held=True),
 }
 
-#: Controller internals we know the meaning of (controllers.tsfnn); any other signal gets a generic entry.
+#: Controller internals we know the meaning of (controllers.fuzzy_neural); any other signal gets a generic entry.
 _INTERNALS: dict[str, SignalInfo] = {
     "e_norm": SignalInfo("||e|| tracking error norm", "mixed m, m/s", _RED, held=True),
     **{
@@ -397,13 +397,14 @@ def write_recording(
         display_rate_hz: rate of the 3D frames (transforms, springs, arrow, road profile); signals are at full rate.
         force_scale: arrow length per newton (m/N); default 0.3 m at the force limit u_max.
         recording_id: rerun's recording id; default a fresh UUID.
-        name: the recording's name (shown by the viewer); default :func:`tsfnn.labels.run_label` of ``config``.
+        name: the recording's name (shown by the viewer); default :func:`tsfnn.case_labels.run_label` of ``config``.
         properties: more recording properties (``/__properties/tsfnn``), beside ``label`` (the name) and
-            ``config_hash`` (:func:`tsfnn.labels.config_hash`: the run's case id in a batch), which are always there.
+            ``config_hash`` (:func:`tsfnn.case_labels.config_hash`: the run's case id in a batch), which are always
+            there.
     """
     import rerun as rr
 
-    from .labels import config_hash, run_label
+    from .case_labels import config_hash, run_label
 
     if display_rate_hz <= 0:
         raise ValueError(f"display_rate_hz: must be > 0, got {display_rate_hz!r}")
@@ -537,7 +538,7 @@ def _frame_rows(n: int, dt: float, rate: float) -> np.ndarray:
 
 
 def _extra_internals(signals: dict[str, np.ndarray]) -> tuple[str, ...]:
-    from .reference import A_HAT_SIGNALS
+    from .linear_model import A_HAT_SIGNALS
 
     known = set(_INTERNALS) | set(A_HAT_SIGNALS)
     return tuple(s for s in signals if s not in known)
@@ -670,7 +671,7 @@ def _log_signals(rec, traj, config, corners: tuple[str, ...] | None = None) -> N
     """Every column under ``/signals/<column>``, the references of Figs. 4-5 (quarter car) and the internals.
     ``corners``: the vehicle's corners (None: the quarter car)."""
 
-    from .reference import A_HAT_SIGNALS, identification_error
+    from .linear_model import A_HAT_SIGNALS, identification_error
 
     cols = traj.columns
     t = cols["t"]
@@ -720,7 +721,7 @@ def _log_A_hat(rec, suffix: str, A_hat: np.ndarray, t: np.ndarray) -> None:
     one time column and row id per sample instead of 16."""
     import rerun as rr
 
-    from .reference import A_HAT_SIGNALS
+    from .linear_model import A_HAT_SIGNALS
 
     ent = f"/internals/A_hat{suffix}"
     rows = np.unique(np.concatenate([_held_rows(A_hat[:, k]) for k in range(16)]))
@@ -1123,7 +1124,7 @@ def build_vehicle_blueprint(corners: tuple[str, ...], internals: tuple[str, ...]
         grid_columns=2,
         name="body and wheels",
     )
-    from .reference import A_HAT_SIGNALS
+    from .linear_model import A_HAT_SIGNALS
 
     plots = []
     for c in corners:

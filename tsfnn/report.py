@@ -38,6 +38,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
+from . import markdown
 from .config import CORNERS, ConfigError
 from .io import atomic_path, atomic_write_text
 
@@ -194,11 +195,8 @@ def relative_rows(s: dict[str, Any], metrics: list[str]) -> list[list]:
 
 
 def _md_table(header: list, body: list[list]) -> list[str]:
-    out = ["| " + " | ".join(f"`{h}`" if "." in str(h) else str(h) for h in header) + " |"]
-    out.append("|" + "|".join("---" for _ in header) + "|")
-    for row in body:
-        out.append("| " + " | ".join(_fmt(v) if not isinstance(v, str) else v.replace("|", "\\|") for v in row) + " |")
-    return out
+    """A results table: dotted column names (override keys) as code, numbers by :func:`_fmt`."""
+    return markdown.table([markdown.code(h) if "." in str(h) else h for h in header], body, fmt=_fmt)
 
 
 def _one_to_one(rows: list[dict], a: str, b: str) -> bool:
@@ -608,11 +606,14 @@ def _kept_section(out_dir: Path, rrd: Path | None, kept: list, notes: list[str],
     elif kept:
         lines += ["One case kept its trajectory: no comparison recording (it needs two).", ""]
     if kept:
-        lines += ["| label | colour | case_id | status | kept files |", "|---|---|---|---|---|"]
+        body = []
         for c in kept:
             files = [f"[{f.name}](cases/{c.case_id}/{f.name})" for f in sorted((out_dir / c.source).glob("*"))]
             colour = "#{:02x}{:02x}{:02x}".format(*c.color)
-            lines.append(f"| {c.label} | `{colour}` | `{c.case_id}` | {c.status} | {', '.join(files)} |")
+            body.append(
+                [c.label, markdown.code(colour), markdown.code(c.case_id), c.status, markdown.Raw(", ".join(files))]
+            )
+        lines += markdown.table(["label", "colour", "case_id", "status", "kept files"], body)
         lines.append("")
     if notes:
         lines += ["Left out of the comparison:", ""] + [f"- {n}" for n in notes] + [""]

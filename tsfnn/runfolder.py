@@ -35,9 +35,9 @@ from .config import ConfigError, ExperimentConfig, config_hash, dumps_toml, to_m
 from .io import atomic_path, atomic_write_text, json_safe
 from .metrics import compute_metrics
 from .provenance import git_commit, provenance
-from .results import vehicle_columns
 from .sim import COLUMNS, Trajectory
 from .tablemeta import TRAJECTORY_UNITS, annotate, float64_column
+from .trajectory import vehicle_columns
 
 __all__ = ["write_run", "check_run_folder", "RUN_FILES", "provenance", "git_commit", "trajectory_table", "json_safe"]
 
@@ -64,7 +64,7 @@ def trajectory_table(traj: Trajectory, config: ExperimentConfig | None = None, l
     Each column carries its unit; with ``config`` the table carries the run's identity (:func:`run_identity`).
     """
     identity = run_identity(config, label) if config is not None else {}
-    if traj.vehicle_type != "quarter_car":  # a half or full car: its own columns (tsfnn.results.vehicle_columns)
+    if traj.vehicle_type != "quarter_car":  # a half or full car: its own columns (tsfnn.trajectory.vehicle_columns)
         names, units = vehicle_columns(traj.vehicle_type)
         table = pa.Table.from_arrays([float64_column(traj.columns[c]) for c in names], names=list(names))
         return annotate(table, units, **identity)

@@ -18,7 +18,7 @@ The row stores x_k, z_r, dz_r, ddz_s, u_cmd, u, F_z of eq. (2) and the coefficie
 A half or full car (``[vehicle]``, :mod:`tsfnn.vehicles`) runs in the same loop through the plant's addresses: the
 road under each wheel (the front wheels at t, the rear ones (a + b) / speed later, on their tracks), the state
 [q, dq], one force per actuator (each corner's controller through ``PerCorner``, or a whole-vehicle design), the
-chassis accelerations; its rows are the columns of :func:`tsfnn.results.vehicle_columns`. The compiled loop below
+chassis accelerations; its rows are the columns of :func:`tsfnn.trajectory.vehicle_columns`. The compiled loop below
 runs it too when every corner's controller is a compiled kernel of one kind (``PerCorner.compiled_kernel``: the
 per-corner T-S FNN or hinf; tsfnn._numba's ``Corners``), the corners' states summed as the vehicle's
 ``corner_states`` sums them.
@@ -66,11 +66,11 @@ from .controllers import build_controller, instance_config
 from .controllers.base import RUN_PERIODS, PerCorner
 from .diagnostics import diagnose
 from .plant import COEFFICIENTS
-from .results import BUMP_COLUMN, COLUMNS, MEASURED_COLUMNS, Divergence, Trajectory, vehicle_columns
 from .road import make_road
+from .trajectory import BUMP_COLUMN, COLUMNS, MEASURED_COLUMNS, Divergence, Trajectory, vehicle_columns
 from .vehicles import make_plant
 
-#: Trajectory, Divergence and the column names live in tsfnn.results; re-exported here, where runs come from.
+#: Trajectory, Divergence and the column names live in tsfnn.trajectory; re-exported here, where runs come from.
 __all__ = ["Simulation", "simulate", "Trajectory", "Divergence", "COLUMNS", "MEASURED_COLUMNS", "BUMP_COLUMN"]
 
 #: Why a run stopped (the reasons both implementations give, the compiled one by its return code).
@@ -161,6 +161,7 @@ class Simulation:
         road = make_road(config.road, config.vehicle.track_front) if self.vehicle else make_road(config.road)
         self.ran = config  # the trajectory's config: a controller object given here is named by its class
         whole = getattr(config.controller, "design", "corner") == "vehicle"
+        self._owns_controller = controller is None  # built here, so closed here (close); a given one is the caller's
         if controller is None:
             building = RUN_PERIODS.set(-(-sim_cfg.n_steps // sim_cfg.control_every))  # the control rows of the run
             try:
@@ -221,10 +222,18 @@ class Simulation:
             and config.tire.model == "tendon"
             and config.suspension.travel_limit is None
         )
-        self._impl = _CompiledChunks.offer(self) if ideal else None
+        self._impl = _CompiledChunks.for_simulation(self) if ideal else None
         if self._impl is None:
             self._impl = _PythonChunks(self, ideal)
         self._wall_s = _time.perf_counter() - t0 - (_compile_time() - compile0)
+
+    def close(self) -> None:
+        """End the run: the controller built from ``config.controller`` is closed (its ``close()``, when it has one);
+        a controller given to the constructor belongs to the caller and is left open."""
+        close = getattr(self.controller, "close", None) if self._owns_controller else None
+        self._owns_controller = False
+        if close is not None:
+            close()
 
     @property
     def done(self) -> bool:
@@ -318,7 +327,7 @@ class Simulation:
         )
 
     def _vehicle_trajectory(self) -> Trajectory:
-        """The rows of a half or full car (tsfnn.results.vehicle_columns): the chassis, then each corner's."""
+        """The rows of a half or full car (tsfnn.trajectory.vehicle_columns): the chassis, then each corner's."""
         m, logs, plant = self.k, self._logs, self.plant
         names, _ = vehicle_columns(self.config.vehicle.type)
         x = logs.x[:m]
@@ -409,7 +418,10 @@ def simulate(
     ``wall_time_s`` is the time spent building and stepping it, one-time compilation (tsfnn._numba) excluded.
     """
     sim = Simulation(config, controller)
-    sim.run(progress)
+    try:
+        sim.run(progress)
+    finally:
+        sim.close()
     return sim.trajectory()
 
 
@@ -537,7 +549,7 @@ class _PythonChunks:
                 logs.extra[c] = meas[:, i]
             self.meas = meas
         self.bumps = plant.bump_sensor_adr >= 0
-        if self.bumps:  # after the measured columns: the trajectory's column order (tsfnn.results)
+        if self.bumps:  # after the measured columns: the trajectory's column order (tsfnn.trajectory)
             logs.extra[BUMP_COLUMN] = np.empty(n)
 
     def _sample(self, j: int) -> None:
@@ -694,7 +706,7 @@ class _CompiledChunks:
     returns the kernel's arrays, of any kind that :func:`tsfnn._numba.control_step` knows)."""
 
     @classmethod
-    def offer(cls, sim: Simulation):
+    def for_simulation(cls, sim: Simulation):
         kernel = getattr(sim.controller, "compiled_kernel", None)
         kern = kernel() if kernel is not None else None
         if kern is None:

@@ -126,9 +126,9 @@ PRELOAD = (
     "tsfnn.sim",
     "tsfnn.metrics",
     "tsfnn.runfolder",
-    "tsfnn.reference",
+    "tsfnn.linear_model",
     "pyarrow.parquet",
-    "tsfnn._warm",
+    "tsfnn.batch.forkserver_preload",
 )  # the last runs _warm_up() in the forkserver: its workers are forked warm
 
 
@@ -141,7 +141,7 @@ def _warm_up() -> None:
         return
     _WARM = True
     try:
-        from ..controllers.tsfnn import NUMBA
+        from ..controllers.fuzzy_neural.controller import NUMBA
         from ..metrics import compute_metrics
         from ..sim import simulate
 

@@ -35,15 +35,18 @@ While :class:`tsfnn.sim.Simulation` builds its controller, :data:`RUN_PERIODS` h
 periods (``RUN_PERIODS.get()``; None outside a Simulation). A controller may choose its implementation by it, never
 its law: the T-S FNN runs its grid on numba only for a run long enough to be worth numba's start-up.
 
-:class:`Controller` below is a convenient base class, not a requirement: any object with ``compute`` works, and
-the loop reads the optional members with ``getattr``. :class:`PerCorner` runs a quarter-car controller on each
+:class:`Controller` is the contract, declared as a :class:`typing.Protocol`: ``compute`` is required, the rest
+optional. Subclassing it explicitly gives the optional members their defaults (nothing to reset, no signals,
+nothing to close); any object with ``compute`` works too, and the loop reads the optional members with ``getattr``.
+``close()`` is called once when the run (or the environment) ends, also after a failure: where a controller frees
+what it holds outside Python (an FMU's instance, a file). :class:`PerCorner` runs a quarter-car controller on each
 corner of a vehicle.
 """
 
 from __future__ import annotations
 
 import contextvars
-from typing import Callable
+from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -56,21 +59,61 @@ RUN_PERIODS: contextvars.ContextVar[int | None] = contextvars.ContextVar("tsfnn_
 RoadAhead = Callable[[float, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
-class Controller:
-    """Base class: a force (N) per actuator from the state, every control period (see the module docstring)."""
+@runtime_checkable
+class Controller(Protocol):
+    """The controller contract: a force (N) per actuator from the state, every control period.
+
+    Only :meth:`compute` is required; a class that subclasses this protocol inherits the defaults of the others.
+    See the module docstring for the arguments' meaning, units and sign convention, and for the road preview hook
+    ``attach_road``.
+
+    Attributes
+    ----------
+    signal_names : tuple of str
+        The names of the values :meth:`signals` returns, in that order (empty: no signals).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> class Skyhook(Controller):
+    ...     def compute(self, t, x, u_prev):
+    ...         return float(-2500.0 * x[1])  # N, from dz_s (m/s)
+    >>> Skyhook().compute(0.0, np.array([0.0, 0.1, 0.0, 0.0]), 0.0)
+    -250.0
+    >>> isinstance(Skyhook(), Controller)
+    True
+    """
 
     signal_names: tuple[str, ...] = ()
 
-    def reset(self) -> None:
-        """Forget all internal state (adaptation, filters)."""
+    def compute(self, t: float, x: np.ndarray, u_prev: float | np.ndarray) -> float | np.ndarray:
+        """The force of this period (N, before saturation); u > 0 pushes the chassis up and the wheel down.
 
-    def compute(self, t: float, x: np.ndarray, u_prev: float) -> float:
-        """The force of this period (N, before saturation); u > 0 pushes the chassis up and the wheel down."""
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        x : numpy.ndarray
+            The state (or the latest sensor sample) in the plant's ``state_names`` order; read only, not kept.
+        u_prev : float or numpy.ndarray
+            The force applied over the last period (N, after saturation; 0 at t = 0), one per actuator.
+
+        Returns
+        -------
+        float or numpy.ndarray
+            One finite force (N) for a plant with one actuator, else one per actuator.
+        """
         raise NotImplementedError
 
+    def reset(self) -> None:
+        """Forget all internal state (adaptation, filters); called once before the first :meth:`compute`."""
+
     def signals(self) -> np.ndarray:
-        """The values of ``signal_names`` after the last ``compute``."""
+        """The values of :attr:`signal_names` after the last :meth:`compute` (a float array of that length)."""
         return np.zeros(0)
+
+    def close(self) -> None:
+        """Free what the controller holds outside Python; called once when the run ends, also after a failure."""
 
 
 class PerCorner(Controller):
@@ -110,6 +153,12 @@ class PerCorner(Controller):
             reset = getattr(c, "reset", None)
             if reset is not None:
                 reset()
+
+    def close(self) -> None:
+        for c in self.controllers:
+            close = getattr(c, "close", None)
+            if close is not None:
+                close()
 
     @property
     def preview_s(self) -> float:

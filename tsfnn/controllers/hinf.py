@@ -123,9 +123,9 @@ from typing import TYPE_CHECKING, ClassVar, Literal, NamedTuple
 
 import numpy as np
 
-from .._speed import NUMBA
 from ..configtools import ConfigError, require
-from ..reference import plant_matrices
+from ..linear_model import plant_matrices
+from ..numba_switch import NUMBA
 from . import Controller
 from .base import RUN_PERIODS
 
@@ -502,7 +502,7 @@ class HinfController(Controller):
 
     (sd in m, ab in m/s^2, u in N; Dd = 0 here, since ActNom makes the law strictly proper).
 
-    With numba (``tsfnn._speed.NUMBA``), ``compute`` is the compiled :func:`tsfnn._numba.linear_step` with this
+    With numba (``tsfnn.numba_switch.NUMBA``), ``compute`` is the compiled :func:`tsfnn._numba.linear_step` with this
     law's arrays bound (y = My x + Md (x - x_prev) / T with My, Md the rows of :data:`MEASURE`), and the ideal loop
     runs compiled whole around the same step (:meth:`compiled_kernel`): bit for bit the Python loop's rows. The
     20 s paper run then costs 1.00-1.06x the bare ``mj_step`` loop (``benchmarks/controllers.py hinf``, load
@@ -528,7 +528,7 @@ class HinfController(Controller):
         self._outs = tuple(b[: n + 1] for b in self._bufs)  # where the product [xk(k+1), u(k)] is written
         self._kernel = None
         self.backend = "numpy"
-        if NUMBA.wanted(RUN_PERIODS.get()):  # a run long enough to be worth numba's start-up (tsfnn._speed)
+        if NUMBA.wanted(RUN_PERIODS.get()):  # a run long enough to be worth numba's start-up (tsfnn.numba_switch)
             from .. import _numba  # only here: numba is imported when a controller with a kernel is built
 
             My, Md = MEASURE

@@ -1,6 +1,6 @@
 """``lqr``: continuous-time LQR on the nominal plant of eq. (4), with Bryson-scaled performance outputs.
 
-Design model: eq. (4) of :mod:`tsfnn.reference` on the *nominal* PlantConfig, x = [z_s, dz_s, z_u, dz_u] the
+Design model: eq. (4) of :mod:`tsfnn.linear_model` on the *nominal* PlantConfig, x = [z_s, dz_s, z_u, dz_u] the
 deviation from static equilibrium, the road w = [z_r, dz_r] treated as an unmeasured disturbance (set to zero in
 the design: the state feedback does not see the road):
 
@@ -67,7 +67,7 @@ import numpy as np
 import scipy.linalg
 
 from ..configtools import require
-from ..reference import plant_matrices
+from ..linear_model import plant_matrices
 from .base import Controller
 
 __all__ = ["Config", "LQRController", "LQRDesign", "design", "design_vehicle", "build", "build_vehicle"]

@@ -1,6 +1,6 @@
 """``mpc``: linear model predictive control on the nominal plant of eq. (4), with road preview, solved by OSQP.
 
-Design model: eq. (4) of :mod:`tsfnn.reference` on the *nominal* PlantConfig, x = [z_s, dz_s, z_u, dz_u], the road
+Design model: eq. (4) of :mod:`tsfnn.linear_model` on the *nominal* PlantConfig, x = [z_s, dz_s, z_u, dz_u], the road
 w = [z_r, dz_r] an input the controller may know ahead (the preview):
 
     dx/dt = A x + B u + E w
@@ -80,7 +80,7 @@ import scipy.linalg
 import scipy.sparse
 
 from ..configtools import require
-from ..reference import plant_matrices
+from ..linear_model import plant_matrices
 from . import Controller, lqr
 
 __all__ = ["Config", "MPCController", "MPCDesign", "design", "build"]

@@ -61,9 +61,9 @@ from typing import Any, Mapping
 import gymnasium as gym
 import numpy as np
 
-from .._speed import NUMBA
 from ..api import load_experiment
 from ..config import ConfigError, ExperimentConfig
+from ..numba_switch import NUMBA
 from ..sim import Simulation
 
 __all__ = ["SuspensionEnv", "DEFAULT_REWARD", "observation_high"]

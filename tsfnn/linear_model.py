@@ -57,7 +57,7 @@ def plant_matrices(plant, factors: dict[str, float] | None = None) -> tuple[np.n
     )
 
 
-#: Names of the controller signals that carry the identified model sum_i w_i A_i, row-major (see controllers.tsfnn).
+#: Names of the controller signals that carry the identified model sum_i w_i A_i, row-major (controllers.fuzzy_neural).
 A_HAT_SIGNALS = tuple(f"A_hat_{i}{j}" for i in range(4) for j in range(4))
 
 

@@ -5,7 +5,7 @@ the last period u_prev (N):
 
     x_xi    = x - xbar = (1 - t1) x                              critical point xbar = t1 x (Definition 1, eq. 6)
     z       = [x_xi1, x_xi2, x_xi3, x_xi4, u_prev]               antecedent inputs (Assumption 1, eq. 10)
-    w       = normalised firing strengths of the rules           eq. (9), tsfnn.fuzzy
+    w       = normalised firing strengths of the rules           eq. (9), tsfnn.controllers.fuzzy_neural.fuzzy
     A_hat   = sum_i w_i A_i                                      eq. (12), (4, 4)
     e       = x - r                                              r constant (``reference``), so dr/dt = 0
     e_Delta = e^T Gamma,  Lambda^T Gamma + Gamma Lambda = -Q     eq. (20), Lemma 1; Lambda = -diag(lambda), eq. (14)
@@ -39,7 +39,7 @@ Readings of the paper's gaps (docs/design.md, "The controller"), each taken wher
 
 ``update = "identification"`` (default ``"paper"``: eq. (21) above) keeps the rules, the memberships, eq. (17) and
 the compensator, and drives the consequents by the identification error of a series-parallel model instead of
-eq. (21) (tsfnn.identification: what is identified, how dx/dt is obtained, how it forgets). Every control period:
+eq. (21) (:mod:`.identification`: what is identified, how dx/dt is obtained, how it forgets). Every control period:
 
     y, phi  = (x - x_prev) / dt_c - B u_prev,  (x_prev + x) / 2       the last period's one-period regression
     A_fit   = least squares of y = A phi over the last N periods      None while the window does not determine A
@@ -65,7 +65,7 @@ Implementations, chosen once when the controller is built (``backend``), all of 
 - ``numpy``: the grid in its Kronecker form with deferred rank-1 updates (:meth:`~TSFNNController._compute_grid`),
   or the 5 diagonal rules densely (:meth:`~TSFNNController._compute_dense`);
 - ``numba``: the grid's compiled kernel (:func:`tsfnn._numba.grid_step`), used for the grid when numba is installed
-  and the run is long enough to be worth its start-up (``tsfnn._speed``: ``TSFNN_NUMBA``, ``NUMBA_MIN_PERIODS``);
+  and the run is long enough to be worth its start-up (``tsfnn.numba_switch``: ``TSFNN_NUMBA``, ``NUMBA_MIN_PERIODS``);
   with Gaussian sets the loop may run it compiled whole (:meth:`compiled_kernel`).
 """
 
@@ -78,12 +78,12 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from .. import _speed
-from ..configtools import ConfigError, require
-from ..fuzzy import DEFAULT_RANGE, N_INPUTS, N_TERMS, Partition, RuleBase
-from ..identification import WindowLeastSquares, one_period_regression
-from ..reference import A_HAT_SIGNALS, input_matrix
-from .base import RUN_PERIODS, Controller
+from ... import numba_switch
+from ...configtools import ConfigError, require
+from ...linear_model import A_HAT_SIGNALS, input_matrix
+from ..base import RUN_PERIODS, Controller
+from .fuzzy import DEFAULT_RANGE, N_INPUTS, N_TERMS, Partition, RuleBase
+from .identification import WindowLeastSquares, one_period_regression
 
 __all__ = [
     "Config",
@@ -184,11 +184,11 @@ class Config:
     k: Any = 10.0  # compensator gains of eq. (19), units of dx/dt (m/s, m/s^2, m/s, m/s^2); >= 0
     gamma: Any = 10.0  # boundary-layer widths of design step 2, units of e_Delta = e^T Gamma; >= 0 (0: eq. (19))
     t1: float = 0.5  # critical point xbar = t1 x, 0 < t1 < 1 (Definition 1)
-    rules: Literal["grid", "diagonal"] = "grid"  # h = 5^5 = 3125 or 5 rules (tsfnn.fuzzy)
+    rules: Literal["grid", "diagonal"] = "grid"  # h = 5^5 = 3125 or 5 rules (tsfnn.controllers.fuzzy_neural.fuzzy)
     membership: Literal["gaussian", "triangular"] = "gaussian"
     ranges: Any = DEFAULT_RANGE  # fuzzy-set ranges of x_xi1..4 (m, m/s) and u (N)
     update_with_gamma: bool = False  # eq. (21) as printed (False) or with Gamma e (True)
-    b_sign: Literal["physical", "paper"] = "physical"  # sign of B's 1/m_us, see tsfnn.reference.B_SIGNS
+    b_sign: Literal["physical", "paper"] = "physical"  # sign of B's 1/m_us, see tsfnn.linear_model.B_SIGNS
     reference: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # r: m, m/s, m, m/s (constant)
     implementation: Literal["fast", "reference"] = "fast"  # "reference": the plain product over rules, for tests
     update: Literal["paper", "identification"] = "paper"  # the consequents' update: eq. (21), or A identified
@@ -309,7 +309,7 @@ def _step2(e_delta_j: float, k_j: float, gamma_j: float) -> float:
 # --------------------------------------------------------------------------------------------- numba
 
 
-NUMBA = _speed.NUMBA  # the one switch (tsfnn._speed): the grid uses its compiled kernel when NUMBA.wanted
+NUMBA = numba_switch.NUMBA  # the one switch (tsfnn.numba_switch): the grid uses its compiled kernel when NUMBA.wanted
 
 
 # --------------------------------------------------------------------------------------------- controller
@@ -324,7 +324,7 @@ class TSFNNController(Controller):
         control_period: dt_c, s; the update law (21) is integrated with it (explicit Euler).
 
     Attributes (read-only): ``Lambda``, ``Q``, ``Gamma`` (4, 4); ``B``, ``B_pinv``, ``k``, ``gamma``, ``r`` (4,);
-    ``rules`` (a :class:`tsfnn.fuzzy.RuleBase`); ``A`` the consequent matrices, (h, 16), row i = A_i row-major.
+    ``rules`` (a :class:`.fuzzy.RuleBase`); ``A`` the consequent matrices, (h, 16), row i = A_i row-major.
     """
 
     signal_names = SIGNAL_NAMES
@@ -384,7 +384,7 @@ class TSFNNController(Controller):
             self._init_grid()
             self.backend = "numba" if NUMBA.wanted(RUN_PERIODS.get()) else "numpy"
             if self.backend == "numba":
-                from .. import _numba  # only here: numba is imported when a T-S FNN grid runs with it
+                from ... import _numba  # only here: numba is imported when a T-S FNN grid runs with it
 
                 # the symmetric mode (tsfnn._numba) where every update is symmetric: r = 0 and the law with e
                 self._symmetric = not self.with_gamma and not np.any(self.r)
@@ -436,7 +436,7 @@ class TSFNNController(Controller):
             self._flush()
         pend = self._pend
         if pend is not None:  # the kernel: apply its pending updates, then leave the symmetric mode
-            from .. import _numba
+            from ... import _numba
 
             if pend[2]:
                 Theta10 = self._kernel.Theta10
@@ -494,7 +494,7 @@ class TSFNNController(Controller):
         self._n = 0
         self._Theta[...] = 0.0
         if self._pend is not None:
-            from .. import _numba
+            from ... import _numba
 
             self._pend[0] = 0.0
             self._kernel.Theta10[...] = 0.0

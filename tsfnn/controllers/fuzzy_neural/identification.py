@@ -1,5 +1,5 @@
 """On-line identification of the plant's state matrix A from what a controller measures: the T-S FNN's
-``update = "identification"`` (tsfnn.controllers.tsfnn).
+``update = "identification"`` (tsfnn.controllers.fuzzy_neural.controller).
 
 What is identified: A of eq. (4) (4 x 4, all 16 entries, the kinematic rows included), in the model
 

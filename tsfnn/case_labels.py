@@ -1,6 +1,6 @@
 """Names of runs in words, and the id of a resolved configuration.
 
-:func:`labels` says what differs between several runs ("skyhook, ISO C, seed 3"); :func:`run_label` names one run
+:func:`case_labels` says what differs between several runs ("skyhook, ISO C, seed 3"); :func:`run_label` names one run
 on its own; :func:`config_hash` is the 16-hex-digit id of a resolved configuration (a batch's case id). Used by the
 recordings (their names and properties), the comparison recording and the report.
 """
@@ -12,7 +12,7 @@ from typing import Any
 
 from .configtools import config_hash, to_mapping
 
-__all__ = ["labels", "run_label", "config_hash"]  # config_hash: configtools', re-exported
+__all__ = ["case_labels", "run_label", "config_hash"]  # config_hash: configtools', re-exported
 
 
 _MISSING = object()
@@ -105,7 +105,7 @@ def _words(mapping: dict[str, Any], keys: list[str]) -> str:
     return ", ".join(dict.fromkeys(w for rank in sorted(words) for w in words[rank]))
 
 
-def labels(mappings: list[dict[str, Any]]) -> list[str] | None:
+def case_labels(mappings: list[dict[str, Any]]) -> list[str] | None:
     """A label per case in words from what differs between their resolved configurations (``to_mapping``), or
     None when nothing differs. Two cases that would read the same (a difference the words leave out) get the
     differing keys' values in full."""
