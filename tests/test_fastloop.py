@@ -21,6 +21,8 @@ from tsfnn.controllers.fuzzy_neural import controller as tsfnn_mod
 
 pytest.importorskip("numba")
 from tsfnn import _numba  # noqa: E402
+from tsfnn.controllers import linear_kernel  # noqa: E402
+from tsfnn.controllers.fuzzy_neural import kernel as grid_kernel  # noqa: E402
 
 PAPER = Path(__file__).resolve().parents[1] / "experiments" / "paper.toml"
 
@@ -155,7 +157,7 @@ def test_nan_command_stops_both_loops(monkeypatch, spy):
 
     def poisoned():
         c = build_controller(cfg.controller, cfg.plant, cfg.sim.control_period)
-        c.compiled_kernel().p[_numba.P_BP : _numba.P_BP + 4] = np.nan
+        c.compiled_kernel().p[grid_kernel.P_BP : grid_kernel.P_BP + 4] = np.nan
         return c
 
     (a, _), (b, _) = _both(cfg, monkeypatch, controller_factory=poisoned)
@@ -185,7 +187,7 @@ def test_other_paths_keep_the_python_loop(monkeypatch, spy, sections):
 def test_the_controller_offers_the_loop_only_for_the_compiled_kernel(monkeypatch):
     c = tsfnn_mod.TSFNNController(tsfnn_mod.Config(), PlantConfig(), 0.001)
     kern = c.compiled_kernel()
-    assert isinstance(kern, _numba.Kernel) and kern.sig is c._sig and kern.Theta is c._Theta
+    assert isinstance(kern, grid_kernel.Kernel) and kern.sig is c._sig and kern.Theta is c._Theta
     triangular = tsfnn_mod.TSFNNController(tsfnn_mod.Config(membership="triangular"), PlantConfig(), 0.001)
     assert triangular.backend == "numba" and triangular.compiled_kernel() is None  # memberships in Python
     monkeypatch.setattr(tsfnn_mod.NUMBA, "enabled", False)
@@ -249,7 +251,7 @@ def test_the_compiled_linear_step_is_the_numpy_law_to_rounding(monkeypatch):
     """Step by step against HinfController.compute_numpy (the reference: numpy's BLAS product), then whole runs."""
     plant = PlantConfig()
     fast = hinf_mod.build(hinf_mod.Config(), plant, 0.001)
-    assert fast.backend == "numba" and isinstance(fast.compiled_kernel(), _numba.Linear)
+    assert fast.backend == "numba" and isinstance(fast.compiled_kernel(), linear_kernel.Linear)
     monkeypatch.setattr(hinf_mod.NUMBA, "enabled", False)
     ref = hinf_mod.build(hinf_mod.Config(), plant, 0.001)
     assert ref.backend == "numpy" and ref.compiled_kernel() is None
@@ -291,12 +293,13 @@ def test_a_fresh_process_loads_every_kind_of_the_loop_from_the_disk_cache():
     code = (
         "import gymnasium, tsfnn.envs\n"
         "from tsfnn.config import experiment_from_mapping; from tsfnn.sim import Simulation; from tsfnn import _numba\n"
+        "from tsfnn.controllers import linear_kernel\n"
         "for t in ('tsfnn', 'hinf'):\n"
         "    s = Simulation(experiment_from_mapping({'controller': {'type': t}, 'sim': {'duration': 0.01}}))\n"
         "    assert s.compiled, t\n"
         f"env = gymnasium.make('tsfnn/Suspension-v0', experiment={paper!r}, overrides={{'sim.duration': 0.01}})\n"
         "env.reset(); env.step(env.action_space.sample()); assert env.unwrapped._sim.compiled\n"
-        "st = [f.stats for f in (_numba._closed_loop, _numba.linear_step, _numba.reward_terms)]\n"
+        "st = [f.stats for f in (_numba._closed_loop, linear_kernel.linear_step, _numba.reward_terms)]\n"
         "print(len(st[0].cache_hits), *(len(s.cache_misses) for s in st))\n"
     )
     for t in ("tsfnn", "hinf"):  # compiled here first, if the cache was cold

@@ -255,9 +255,9 @@ def test_a_vehicle_diverges_in_the_compiled_loop_where_and_as_in_the_python_loop
     """A state past sim.divergence_limit (the rock sets the wheels moving faster than 0.5 m/s), or a NaN command of
     the rear corners (a NaN in their kernels' B^+): the compiled per-corner T-S FNN stops at the row, with the reason
     and the state, that the same controllers in plain Python do, its rows up to there bit for bit theirs."""
-    from tsfnn import _numba
     from tsfnn.controllers import build_controller
     from tsfnn.controllers.base import PerCorner
+    from tsfnn.controllers.fuzzy_neural import kernel as grid_kernel
     from tsfnn.sim import Simulation
     from tsfnn.vehicles import make_plant
 
@@ -268,7 +268,7 @@ def test_a_vehicle_diverges_in_the_compiled_loop_where_and_as_in_the_python_loop
     def build(p, T):
         c = build_controller(cfg.controller, p, T)
         if case == "nan-command" and p.m_us == cfg.vehicle.m_us_rear:  # the rear corners
-            c.compiled_kernel().p[_numba.P_BP : _numba.P_BP + 4] = np.nan
+            c.compiled_kernel().p[grid_kernel.P_BP : grid_kernel.P_BP + 4] = np.nan
         return c
 
     plant, T = make_plant(cfg), cfg.sim.control_period

@@ -1,42 +1,30 @@
-"""All numba code of tsfnn: the controllers' kernels and the ideal closed loop compiled around them.
+"""The ideal closed loop compiled around a controller's compiled kernel, and the registry of kernel kinds.
 
-Private. Imported only when a controller with a kernel is built with numba installed (the T-S FNN grid, ``hinf``,
-the Gymnasium environment's agent; ``tsfnn.numba_switch.NUMBA``) and by the loop that runs it (``tsfnn.sim``); MuJoCo is
-not imported here at import time (the loop binds ``mj_step`` on first use, :func:`closed_loop`). numba is optional
-(the ``speed`` extra); ``TSFNN_NUMBA=0`` turns it off (the numpy paths run; the tests compare the two).
+Private. Imported only when a controller with a kernel is built with numba installed (``tsfnn.numba_switch.NUMBA``)
+and by the loop that runs it (``tsfnn.sim``); MuJoCo is not imported here at import time (the loop binds ``mj_step``
+on first use, :func:`closed_loop`). numba is optional (the ``speed`` extra); ``TSFNN_NUMBA=0`` turns it off (the
+numpy paths run; the tests compare the two).
 
-Kernels, each a namedtuple of arrays that a controller binds to its ``compute`` and offers to the loop
-(``compiled_kernel()``): :class:`Kernel` (the T-S FNN grid, :func:`grid_step`), :class:`Linear` (a discrete linear
-state-space law on measurements of the state, :func:`linear_step`; ``hinf``), :class:`Held` (a force written from
-outside between chunks: the Gymnasium environment's action), and :class:`Corners` (one kernel of one kind per
-corner of a half or full car, ``tsfnn.controllers.base.PerCorner``). The loop has one body, for any plant through
-its addresses (:class:`MjView`: the state, the road joints, the actuators, the acceleration sensors; the quarter car
-is the case of one corner); :func:`commands` is its one call of the controller, numba picks the kind's step
-(:func:`control_step`) by the kernel's type, so the loop is compiled (and cached) once per kind.
+A kernel is a namedtuple of arrays that a controller binds to its ``compute`` and offers to the loop
+(``compiled_kernel()``). Its kind (the namedtuple class) is registered by the module that defines it, with
+:func:`register_kernel` and the kind's compiled step ``step(kern, t, x, u_prev) -> command (N)``:
 
-Everything is compiled on first use and cached on disk next to this file (numba's ``cache=True``; the cache is
-keyed on this file, so editing the law's module does not invalidate it). The first compile takes about 10 s:
-:func:`compiling` prints an honest line on stderr and measures it, so that it is not counted as simulation time.
+- ``tsfnn.controllers.fuzzy_neural.kernel``: the T-S FNN's rule grid;
+- ``tsfnn.controllers.linear_kernel``: a discrete linear state-space law on measurements of the state (``hinf``);
+- ``tsfnn.envs.held_kernel``: a force written from outside between chunks (the Gymnasium environment's action).
 
-The kernel (:func:`grid_step`): one control period of eqs. (9), (12), (17), (19)-(21) for the full Gaussian (or
-triangular, memberships given) grid of 5^5 rules, in the grid's Kronecker form. The per-step pass only READS the
-stored model; the rank-1 updates of eq. (21) wait in ``pend`` as their five m_j,p (25 numbers) and their
-g_p = dt_c eta (e or Gamma e) x_xi^T, and A_hat adds sum_p (prod_j m_j . m_j,p) g_p (w . w_p, 25 multiplies). Every K
-steps they go into the stored model at once: Ts(625, 5 nc) += W4^T (625, n) G80 (n, 5 nc), W4_p = m_1,p (x) ... (x)
-m_4,p, G80_p = m_5,p (x) g_p, one BLAS-3 product (numba's np.dot).
+:class:`Corners` (one kernel of one kind per corner of a half or full car, ``tsfnn.controllers.base.PerCorner``) is
+the loop's own. The loop has one body, for any plant through its addresses (:class:`MjView`: the state, the road
+joints, the actuators, the acceleration sensors; the quarter car is the case of one corner); :func:`commands` is its
+one call of the controller, and numba picks the registered step (:func:`control_step`) by the kernel's type, so the
+loop is compiled (and cached) once per kind.
 
-The stored model has nc columns: 16 (``mode`` 0: the live A itself), or 10 (``mode`` 1, symmetric): when r = 0 and
-the update uses e (not Gamma e), e = x and x_xi = (1 - t1) x, so every g_p = dt_c eta (1 - t1) x x^T is symmetric, A
-stays symmetric from A = 0, and only its 10 entries a <= b are stored and updated (37.5% less to read and to update
-per step). Entry (b, a) of an update is then rounded as entry (a, b), which the reference rounds separately: the same
-law, other rounding. Reading ``TSFNNController.A`` expands the 10 columns into the live (h, 16) array and switches to
-mode 0 for good (a write through ``A`` may break the symmetry); ``reset`` returns to mode 1.
-
-pend layout: [0] n pending, [1] K, [2] mode, [3] nc, [4:20] fm (full column c -> stored column), [20:36] sp (stored
-column k -> full column 4 a + b), then K x 25 m's, K x 16 g's, then the flush's scratch: W4T (625 x K), G80 (K x 80),
-D = W4T G80 (625 x 80), MT (20 x K), B (150 x K); last the per-step scratch (_N_WORK). Compiled without ``fastmath``
-(IEEE order kept within each sum): it differs from the reference path only by rounding
-(tests/test_speed_equivalence.py).
+Everything is compiled on first use and cached on disk next to each file (numba's ``cache=True``). numba keys a
+cache on the file of the function cached alone, so the loop's cache is keyed here on this file and on the files of
+the built-in kinds (:data:`_KIND_FILES`): editing a built-in kernel recompiles the loop. A kind registered from
+elsewhere is compiled into the loop the same way; its author clears the loop's cache after editing it
+(``__pycache__/_numba.*`` beside this file). The first compile takes about 10 s: :func:`compiling` prints an honest
+line on stderr and measures it, so that it is not counted as simulation time.
 
 The loop (:func:`closed_loop`): rows k0 .. k1 - 1 of ``tsfnn.sim``'s ideal loop (the steps of its docstring) with
 MuJoCo's ``mj_step`` called from the C library the bindings loaded, and the kernel's step called directly: the same
@@ -53,7 +41,6 @@ from __future__ import annotations
 
 import ctypes
 import glob
-import math
 import os
 import sys
 import time
@@ -65,336 +52,6 @@ _IMPORT_T0 = time.perf_counter()
 import numba  # noqa: E402
 import numpy as np  # noqa: E402
 from numba.extending import overload  # noqa: E402
-
-# --------------------------------------------------------------------------------------------- the kernel
-
-#: Layout of the parameter vector (one float64 array: numba's dispatch costs per argument).
-P_CXI, P_ALPHA, P_GAUSS, P_WGAMMA = 0, 1, 2, 3
-P_R, P_GAMMA_M, P_LAM, P_K, P_GAMMA, P_INVG, P_BP, P_C, P_IH = 4, 8, 24, 28, 32, 36, 40, 44, 69
-N_PARAMS = 74
-
-#: Deferred updates per flush (measured, docs/speed.md: K = 32 and the symmetric mode give the fastest paper run).
-DEFER_K = 32
-SYM_PAIRS = tuple(4 * a + b for a in range(4) for b in range(a, 4))  # the 10 stored columns of mode 1
-_D_M = 36
-_N_WORK = 4 + 4 + 4 + 80 + 16 + 16 + 4 + 5  # per-step scratch at the end of pend: xi, e, ed, y, hs, hat, us, mx
-
-#: The kernel's arrays, bound to ``compute`` and passed to the compiled loop: p (N_PARAMS,), mu (5, 5), Theta (h, 16)
-#: the live A, Theta10 (h, 10) the stored model of mode 1, sig (27,) the signals, pend the pending updates.
-Kernel = namedtuple("Kernel", "p mu Theta Theta10 sig pend")
-
-
-def pack_params(c_xi, alpha, gaussian, with_gamma, r, Gamma, lam, k, gamma, inv_gamma, bp, centres, inv_half):
-    """The parameter vector of :func:`grid_step`, (N_PARAMS,)."""
-    p = np.concatenate(
-        [
-            [c_xi, alpha, float(gaussian), float(with_gamma)],
-            r,
-            np.asarray(Gamma).reshape(16),
-            lam,
-            k,
-            gamma,
-            inv_gamma,
-            bp,
-            np.asarray(centres).reshape(25),
-            np.asarray(inv_half).reshape(5),
-        ]
-    )
-    assert p.shape == (N_PARAMS,)
-    return np.ascontiguousarray(p, dtype=np.float64)
-
-
-def pend_size(K):
-    return _D_M + K * 41 + 625 * K + K * 80 + 625 * 80 + 170 * K + _N_WORK
-
-
-def new_pend(symmetric):
-    """An empty ``pend`` for :data:`DEFER_K` deferred updates, in mode 1 (``symmetric``) or 0."""
-    pend = np.zeros(pend_size(DEFER_K))
-    pend[1] = DEFER_K
-    set_mode(pend, symmetric)
-    return pend
-
-
-def set_mode(pend, symmetric):
-    """Write the column maps of mode 1 (symmetric, 10 stored columns) or mode 0 (16) into ``pend``."""
-    if symmetric:
-        pend[2], pend[3] = 1.0, 10.0
-        for k, c in enumerate(SYM_PAIRS):
-            pend[20 + k] = c
-            a, b = divmod(c, 4)
-            pend[4 + 4 * a + b] = pend[4 + 4 * b + a] = k
-    else:
-        pend[2], pend[3] = 0.0, 16.0
-        pend[4:20] = np.arange(16)
-        pend[20:36] = np.arange(16)
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _prologue(p, mu, x, u_prev, xi, e, ed):
-    """x_xi = (1 - t1) x; the per-input normalised memberships mu (5, 5) for Gaussian sets (else mu is read as
-    given); e = x - r; e_Delta = e^T Gamma, eq. (20). Writes xi, mu, e, ed in place."""
-    c_xi = p[P_CXI]
-    for i in range(4):
-        xi[i] = x[i] * c_xi  # x_xi = (1 - t1) x
-    if p[P_GAUSS] != 0.0:  # per-input normalised memberships, as Partition.normalised_into (shift by the max)
-        for j in range(5):
-            zj = xi[j] if j < 4 else u_prev
-            ih = p[P_IH + j]
-            mn = np.inf
-            for t in range(5):
-                d = (zj - p[P_C + 5 * j + t]) * ih
-                d = d * d
-                mu[j, t] = d
-                if d < mn:
-                    mn = d
-            tot = 0.0
-            for t in range(5):
-                v = math.exp(mn - mu[j, t])
-                mu[j, t] = v
-                tot += v
-            for t in range(5):
-                mu[j, t] = mu[j, t] / tot
-    for i in range(4):
-        e[i] = x[i] - p[P_R + i]
-    for i in range(4):  # e_Delta = e^T Gamma, eq. (20)
-        acc = 0.0
-        for j in range(4):
-            acc += e[j] * p[P_GAMMA_M + 4 * j + i]
-        ed[i] = acc
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _epilogue(p, mu, hat, xi, e, ed, us, mx, sig):
-    """From A_hat (``hat``, 16 row-major): u_s of eq. (19) with the boundary layer, the force of eq. (17), and the 27
-    signals; returns u (N, before saturation). us (4,) and mx (5,) are scratch."""
-    for j in range(4):  # u_s of eq. (19) with design step 2's boundary layer
-        gj, kj = p[P_GAMMA + j], p[P_K + j]
-        if gj > 0.0:
-            s = ed[j] * p[P_INVG + j]
-            s = 1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)
-            us[j] = kj * s
-        else:
-            us[j] = kj * (1.0 if ed[j] > 0.0 else (-1.0 if ed[j] < 0.0 else 0.0))
-    u = 0.0
-    for a in range(4):  # u = -B^+ (A_hat x_xi + u_s + lambda e), eq. (17), dr/dt = 0, Lambda = -diag(lambda)
-        b = p[P_BP + a]
-        if b != 0.0:
-            va = hat[4 * a] * xi[0] + hat[4 * a + 1] * xi[1] + hat[4 * a + 2] * xi[2] + hat[4 * a + 3] * xi[3]
-            u -= b * (va + us[a] + p[P_LAM + a] * e[a])
-    for j in range(5):
-        best = mu[j, 0]
-        for t in range(1, 5):
-            if mu[j, t] > best:
-                best = mu[j, t]
-        mx[j] = best
-    for c in range(16):
-        sig[c] = hat[c]
-    sig[16] = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2] + e[3] * e[3])
-    for j in range(4):
-        sig[17 + j] = ed[j]
-        sig[21 + j] = us[j]
-    sig[25] = u
-    sig[26] = mx[0] * (mx[1] * (mx[2] * (mx[3] * mx[4])))  # w_max = prod_j max_t m_j,t
-    return u
-
-
-@numba.njit(cache=True, nogil=True)
-def grid_flush(pend, Ts):
-    """Apply the pending updates to the stored model Ts (h, nc) in place; n = 0 after."""
-    n = int(pend[0])
-    if n == 0:
-        return
-    K = int(pend[1])
-    nc = Ts.shape[1]
-    M = pend[_D_M : _D_M + 25 * K].reshape(K, 25)
-    G = pend[_D_M + 25 * K : _D_M + 41 * K].reshape(K, 16)
-    o = _D_M + 41 * K
-    W4T = pend[o : o + 625 * n].reshape(625, n)
-    o += 625 * K
-    G80 = pend[o : o + 5 * nc * n].reshape(n, 5 * nc)
-    for q in range(n):
-        for t in range(5):
-            m5 = M[q, 20 + t]
-            for k in range(nc):
-                G80[q, nc * t + k] = m5 * G[q, k]
-    o += 80 * K
-    D = pend[o : o + 625 * 5 * nc].reshape(625, 5 * nc)
-    o += 625 * 80
-    MT = pend[o : o + 20 * n].reshape(20, n)  # m_j,t of the pending updates, inputs 1-4, as (j t, q)
-    B = pend[o + 20 * K : o + 20 * K + 150 * n].reshape(150, n)  # m_3 (x) m_4 (25, n), then m_2 (x) m_3 (x) m_4
-    for q in range(n):
-        for r in range(20):
-            MT[r, q] = M[q, r]
-    for t2 in range(5):  # W4_q = m_1,q (x) (m_2,q (x) (m_3,q (x) m_4,q)), each level over q (contiguous)
-        for t3 in range(5):
-            for q in range(n):
-                B[5 * t2 + t3, q] = MT[10 + t2, q] * MT[15 + t3, q]
-    for t1 in range(5):
-        for r in range(25):
-            for q in range(n):
-                B[25 + 25 * t1 + r, q] = MT[5 + t1, q] * B[r, q]
-    for t0 in range(5):
-        for r in range(125):
-            for q in range(n):
-                W4T[125 * t0 + r, q] = MT[t0, q] * B[25 + r, q]
-    T = Ts.reshape(625, 5 * nc)
-    np.dot(W4T, G80, D)
-    for i in range(625):
-        for c in range(5 * nc):
-            T[i, c] += D[i, c]
-    pend[0] = 0.0
-
-
-def _make_contract(nr):
-    def contract(mu, T):
-        y = np.zeros(nr)
-        i = 0
-        for t0 in range(5):
-            for t1 in range(5):
-                for t2 in range(5):
-                    v2 = mu[0, t0] * (mu[1, t1] * mu[2, t2])
-                    for t3 in range(5):
-                        v = v2 * mu[3, t3]
-                        for c in range(nr):
-                            y[c] += v * T[i, c]
-                        i += 1
-        return y
-
-    # the row length a compile-time constant per mode: with a run-time length the same loop was 1.9x slower
-    return numba.njit(cache=True, nogil=True, inline="always")(contract)
-
-
-_contract50 = _make_contract(50)
-_contract80 = _make_contract(80)
-
-
-@numba.njit(cache=True, nogil=True)
-def grid_step(p, mu, Theta, Theta10, sig, pend, t, x, u_prev):
-    """u of eq. (17) (before saturation) at (t, x, u_prev), the updates of eq. (21) deferred (module docstring);
-    writes the 27 signals. ``compute(t, x, u_prev)`` with the six :class:`Kernel` arrays bound; t is not used."""
-    alpha = p[P_ALPHA]
-    K = int(pend[1])
-    o = pend.size - _N_WORK  # per-step scratch (no allocation per call)
-    xi = pend[o : o + 4]
-    e = pend[o + 4 : o + 8]
-    ed = pend[o + 8 : o + 12]
-    hat = pend[o + 108 : o + 124]
-    us = pend[o + 124 : o + 128]
-    mx = pend[o + 128 : o + 133]
-    _prologue(p, mu, x, u_prev, xi, e, ed)
-    Ts = Theta10 if pend[2] != 0.0 else Theta
-    nc = Ts.shape[1]
-    update = alpha != 0.0
-    if update and int(pend[0]) == K:
-        grid_flush(pend, Ts)
-    n = int(pend[0])
-    # y[nc t5 + k] = sum over t1..t4 of m_1 m_2 m_3 m_4 Ts[(t1..t5), k]
-    y = _contract50(mu, Ts.reshape(625, 50)) if nc == 10 else _contract80(mu, Ts.reshape(625, 80))
-    hs = np.zeros(nc)
-    for t in range(5):
-        m = mu[4, t]
-        for k in range(nc):
-            hs[k] += m * y[nc * t + k]
-    M = pend[_D_M : _D_M + 25 * K].reshape(K, 25)
-    G = pend[_D_M + 25 * K : _D_M + 41 * K].reshape(K, 16)
-    for q in range(n):  # the pending updates: A_hat += (w . w_q) g_q, w . w_q = prod_j m_j . m_j,q
-        cq = 1.0
-        for j in range(5):
-            d = 0.0
-            for t in range(5):
-                d += mu[j, t] * M[q, 5 * j + t]
-            cq *= d
-        for k in range(nc):
-            hs[k] += cq * G[q, k]
-    for c in range(16):
-        hat[c] = hs[int(pend[4 + c])]
-    if update:
-        with_gamma = p[P_WGAMMA] != 0.0
-        for j in range(5):
-            for t in range(5):
-                M[n, 5 * j + t] = mu[j, t]
-        for k in range(nc):
-            ab = int(pend[20 + k])
-            a = ab // 4
-            ea = ed[a] if with_gamma else e[a]
-            G[n, k] = alpha * ea * xi[ab - 4 * a]
-        pend[0] = n + 1.0
-    return _epilogue(p, mu, hat, xi, e, ed, us, mx, sig)
-
-
-# --------------------------------------------------------------------------------------------- the linear law
-
-#: A discrete linear state-space law on measurements of the state (``hinf``), bound to ``compute`` and passed to the
-#: compiled loop: A (n, n), B (n, m), C (n,), D (m,) the law; My (m, 4), Md (m, 4) the measurement; xc (n,) the
-#: controller state, xn (n,) scratch; xp (4,) the state at the last call; st = [T (s), 1 after the first call];
-#: sig (m,) the signals, the y of the last call.
-Linear = namedtuple("Linear", "A B C D My Md xc xn xp st sig")
-
-
-def linear_kernel(A, B, C, D, My, Md, period) -> Linear:
-    """The :class:`Linear` kernel of the law x_c+ = A x_c + B y, u = C x_c + D y with y = My x + Md (x - x_prev) / T
-    (T = ``period``, s), x_c = 0 and no x_prev yet."""
-    f = [np.ascontiguousarray(a, dtype=np.float64) for a in (A, B, np.reshape(C, -1), np.reshape(D, -1), My, Md)]
-    n, m = f[0].shape[0], f[3].size
-    assert f[1].shape == (n, m) and f[2].shape == (n,) and f[4].shape == f[5].shape == (m, 4)
-    return Linear(*f, np.zeros(n), np.zeros(n), np.zeros(4), np.array([float(period), 0.0]), np.zeros(m))
-
-
-def reset_linear(kern: Linear) -> None:
-    """x_c = 0, no x_prev, the signals 0."""
-    kern.xc[:] = 0.0
-    kern.xp[:] = 0.0
-    kern.st[1] = 0.0
-    kern.sig[:] = 0.0
-
-
-@numba.njit(cache=True, nogil=True)
-def linear_step(A, B, C, D, My, Md, xc, xn, xp, st, sig, t, x, u_prev):
-    """One control period of the :class:`Linear` law at x: y = My x + Md (x - x_prev) / T (the difference term 0 at
-    the first call), u = C x_c + D y, then x_c <- A x_c + B y; writes y into sig; returns u. ``compute(t, x, u_prev)``
-    with the kernel's arrays bound; t and u_prev are not used."""
-    n, m, nx = xc.size, sig.size, xp.size
-    started = st[1] != 0.0
-    for i in range(m):
-        a = 0.0
-        for j in range(nx):
-            a += My[i, j] * x[j]
-        d = 0.0
-        if started:
-            for j in range(nx):
-                d += Md[i, j] * (x[j] - xp[j])
-        sig[i] = a + d / st[0]
-    for j in range(nx):
-        xp[j] = x[j]
-    st[1] = 1.0
-    u = 0.0
-    for j in range(n):
-        u += C[j] * xc[j]
-    for i in range(m):
-        u += D[i] * sig[i]
-    for r in range(n):
-        a = 0.0
-        for j in range(n):
-            a += A[r, j] * xc[j]
-        for i in range(m):
-            a += B[r, i] * sig[i]
-        xn[r] = a
-    for r in range(n):
-        xc[r] = xn[r]
-    return u
-
-
-# --------------------------------------------------------------------------------------------- a held force
-
-#: A force held from outside (the Gymnasium environment's action): force (1,) in N, written between chunks; sig (0,).
-Held = namedtuple("Held", "force sig")
-
-
-def held_kernel(force) -> Held:
-    """The :class:`Held` kernel of ``force``, a (1,) float64 array (N) that its owner writes."""
-    return Held(force, np.zeros(0))
-
 
 # --------------------------------------------------------------------------------------------- a vehicle's corners
 
@@ -433,37 +90,55 @@ def corner_states(lever, x, xs):
 # --------------------------------------------------------------------------------------------- one step, any kind
 
 
+class _Kind:
+    """A registered kernel kind: its compiled step, and what else compiling it for a kernel takes (``warm``)."""
+
+    def __init__(self, step, warm):
+        self.step, self.warm = step, warm
+
+
+#: kernel kind (the namedtuple class) -> its :class:`_Kind`, filled by :func:`register_kernel`
+_KINDS: dict[type, _Kind] = {}
+
+#: The files of the built-in kinds, relative to the package: the loop's disk cache is keyed on them too.
+_KIND_FILES = ("controllers/fuzzy_neural/kernel.py", "controllers/linear_kernel.py", "envs/held_kernel.py")
+
+
+def register_kernel(kind: type, step, warm=None) -> None:
+    """Make kernels of ``kind`` (a namedtuple class of arrays) runnable in the compiled loop.
+
+    Parameters
+    ----------
+    kind
+        The kernel's namedtuple class; a controller's ``compiled_kernel()`` returns an instance of it.
+    step
+        A numba-compiled ``step(kern, t, x, u_prev) -> float``: the command (N, before saturation) of one control
+        period, which also writes the kernel's ``sig`` array (the controller's signals). It must compute what the
+        controller's ``compute`` computes, bit for bit: the loop calls it instead.
+    warm
+        Optional ``warm(kern)``: compiles what else the kind uses, on a copy of ``kern`` (:func:`warm_kernel`).
+    """
+    _KINDS[kind] = _Kind(step, warm)
+
+
 def control_step(kern, t, x, u_prev):
-    """The command (N, before saturation) of one control period of ``kern``, any kind: :class:`Kernel` (the T-S
-    FNN's :func:`grid_step`), :class:`Linear` (:func:`linear_step`), :class:`Held` (its force). Compiled code only:
-    the loop's one body calls it, and numba picks the kind's step by the kernel's type (the loop is compiled, and
-    cached, once per kind)."""
+    """The command (N, before saturation) of one control period of ``kern``, of any registered kind
+    (:func:`register_kernel`). Compiled code only: the loop's one body calls it, and numba picks the kind's step by
+    the kernel's type (the loop is compiled, and cached, once per kind)."""
     raise TypeError("control_step is called from compiled code only")
 
 
 @overload(control_step, jit_options={"nogil": True})
 def _control_step(kern, t, x, u_prev):
-    kind = getattr(kern, "instance_class", None)
-    if kind is Kernel:
+    kind = _KINDS.get(getattr(kern, "instance_class", None))
+    if kind is None:
+        return None
+    step = kind.step
 
-        def grid(kern, t, x, u_prev):
-            return grid_step(kern.p, kern.mu, kern.Theta, kern.Theta10, kern.sig, kern.pend, t, x, u_prev)
+    def registered(kern, t, x, u_prev):
+        return step(kern, t, x, u_prev)
 
-        return grid
-    if kind is Linear:
-
-        def linear(kern, t, x, u_prev):
-            k = kern
-            return linear_step(k.A, k.B, k.C, k.D, k.My, k.Md, k.xc, k.xn, k.xp, k.st, k.sig, t, x, u_prev)
-
-        return linear
-    if kind is Held:
-
-        def held(kern, t, x, u_prev):
-            return kern.force[0]
-
-        return held
-    return None
+    return registered
 
 
 def commands(kern, t, x, u_prev, u_cmd):
@@ -750,18 +425,35 @@ def compiling(dispatcher, *args):
 
 
 def warm_kernel(kern) -> None:
-    """Compile (or load) the step of this kernel's kind for these arrays' types (:func:`grid_step` and
-    :func:`grid_flush`, or :func:`linear_step`), on copies (the state of ``kern`` is not touched), so that no control
-    step pays for it."""
-    step = grid_step if isinstance(kern, Kernel) else linear_step
-    args = (0.0, np.zeros(4), 0.0)
-    if _compiled_for(step, (*kern, *args)):
+    """Compile (or load) the registered step of this kernel's kind for these arrays' types, and what its ``warm``
+    compiles, on copies (the state of ``kern`` is not touched), so that no control step pays for it."""
+    kind = _KINDS[type(kern)]
+    args = (kern, 0.0, np.zeros(4), 0.0)
+    if _compiled_for(kind.step, args):
         return
-    with compiling(step, *kern, *args):
+    with compiling(kind.step, *args):
         k = type(kern)(*(np.copy(a) for a in kern))
-        step(*k, *args)
-        if step is grid_step:
-            grid_flush(k.pend, k.Theta10)
+        kind.step(k, *args[1:])
+        if kind.warm is not None:
+            kind.warm(k)
 
+
+def _key_loop_cache_on_kinds(dispatcher) -> None:
+    """Key ``dispatcher``'s disk cache on this file and on the built-in kinds' files (the module docstring): numba
+    compares the stamp it saved with this one and recompiles when they differ. numba internals: when they are not
+    there, the cache stays keyed on this file alone."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    stamps = []
+    for rel in _KIND_FILES:
+        st = os.stat(os.path.join(here, rel))
+        stamps.append((rel, st.st_mtime, st.st_size))
+    try:
+        cache_file = dispatcher._cache._cache_file
+        cache_file._source_stamp = (cache_file._source_stamp, tuple(stamps))
+    except AttributeError:  # pragma: no cover - another numba
+        pass
+
+
+_key_loop_cache_on_kinds(_closed_loop)
 
 COMPILE_TIME[0] += time.perf_counter() - _IMPORT_T0  # the import of numba and the decorations above

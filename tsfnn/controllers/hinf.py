@@ -502,7 +502,8 @@ class HinfController(Controller):
 
     (sd in m, ab in m/s^2, u in N; Dd = 0 here, since ActNom makes the law strictly proper).
 
-    With numba (``tsfnn.numba_switch.NUMBA``), ``compute`` is the compiled :func:`tsfnn._numba.linear_step` with this
+    With numba (``tsfnn.numba_switch.NUMBA``), ``compute`` is the compiled
+    :func:`tsfnn.controllers.linear_kernel.linear_step` with this
     law's arrays bound (y = My x + Md (x - x_prev) / T with My, Md the rows of :data:`MEASURE`), and the ideal loop
     runs compiled whole around the same step (:meth:`compiled_kernel`): bit for bit the Python loop's rows. The
     20 s paper run then costs 1.00-1.06x the bare ``mj_step`` loop (``benchmarks/controllers.py hinf``, load
@@ -530,16 +531,18 @@ class HinfController(Controller):
         self.backend = "numpy"
         if NUMBA.wanted(RUN_PERIODS.get()):  # a run long enough to be worth numba's start-up (tsfnn.numba_switch)
             from .. import _numba  # only here: numba is imported when a controller with a kernel is built
+            from . import linear_kernel
 
             My, Md = MEASURE
-            self._kernel = _numba.linear_kernel(self.Ad, self.Bd, self.Cd[0], self.Dd[0], My, Md, self.period)
+            self._kernel = linear_kernel.linear_kernel(self.Ad, self.Bd, self.Cd[0], self.Dd[0], My, Md, self.period)
             _numba.warm_kernel(self._kernel)
-            self.compute = self._bound = functools.partial(_numba.linear_step, *self._kernel)
+            self.compute = self._bound = functools.partial(linear_kernel.linear_step, *self._kernel)
             self.backend = "numba"
         self.reset()
 
     def compiled_kernel(self):
-        """The law's arrays (a :class:`tsfnn._numba.Linear`) when ``compute`` is the compiled step itself, else None:
+        """The law's arrays (a :class:`tsfnn.controllers.linear_kernel.Linear`) when ``compute`` is the compiled step
+        itself, else None:
         ``tsfnn.sim`` then may run its ideal loop compiled whole around it; ``signals()`` and ``xk`` read the same
         arrays after it."""
         return self._kernel if self._kernel is not None and self.compute is self._bound else None
@@ -553,9 +556,9 @@ class HinfController(Controller):
 
     def reset(self) -> None:
         if self._kernel is not None:
-            from .. import _numba
+            from .linear_kernel import reset_linear
 
-            _numba.reset_linear(self._kernel)
+            reset_linear(self._kernel)
         for b in self._bufs:
             b[:] = 0.0
         self._cur = 0

@@ -81,7 +81,8 @@ DEFAULT_REWARD = {
 
 class Agent:
     """The controller of an episode: the action of the current step as a force (N), ``held[0]``, which the
-    environment writes before each step. With numba its kernel (``compiled_kernel()``, a :class:`tsfnn._numba.Held`
+    environment writes before each step. With numba its kernel (``compiled_kernel()``, a
+    :class:`tsfnn.envs.held_kernel.Held`
     of the same array) lets the ideal loop run compiled whole around it (tsfnn.sim), bit for bit the Python loop's
     rows. A run folder of an episode names it as its controller (``tsfnn.envs.suspension:Agent``); such a folder does
     not re-run (the actions came from outside the run), which ``tsfnn run`` says in one line."""
@@ -94,9 +95,9 @@ class Agent:
         self.held = np.zeros(1)  # N
         self._kernel = None
         if NUMBA.enabled:
-            from .. import _numba
+            from .held_kernel import held_kernel
 
-            self._kernel = _numba.held_kernel(self.held)
+            self._kernel = held_kernel(self.held)
 
     def compute(self, t, x, u_prev):
         return self.held.item(0)

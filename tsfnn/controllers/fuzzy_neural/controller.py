@@ -64,7 +64,7 @@ Implementations, chosen once when the controller is built (``backend``), all of 
   above written out rule by rule; the oracle of the others;
 - ``numpy``: the grid in its Kronecker form with deferred rank-1 updates (:meth:`~TSFNNController._compute_grid`),
   or the 5 diagonal rules densely (:meth:`~TSFNNController._compute_dense`);
-- ``numba``: the grid's compiled kernel (:func:`tsfnn._numba.grid_step`), used for the grid when numba is installed
+- ``numba``: the grid's compiled kernel (:func:`tsfnn.grid_kernel.grid_step`), used for the grid when numba is installed
   and the run is long enough to be worth its start-up (``tsfnn.numba_switch``: ``TSFNN_NUMBA``, ``NUMBA_MIN_PERIODS``);
   with Gaussian sets the loop may run it compiled whole (:meth:`compiled_kernel`).
 """
@@ -352,7 +352,7 @@ class TSFNNController(Controller):
         self._Theta = np.zeros((h, 16))  # A_i row-major in row i (the stored part; see ``A``)
         self._A3 = self._Theta.reshape(h, 4, 4)  # the same memory as (h, 4, 4), for the reference path
         self._n = 0  # pending rank-1 updates of the grid path (always 0 elsewhere)
-        self._pend = None  # pending updates of the numba kernel (tsfnn._numba.grid_step)
+        self._pend = None  # pending updates of the numba kernel (tsfnn.grid_kernel.grid_step)
         self._sig = np.zeros(len(SIGNAL_NAMES))
         # Fast-path buffers and constants.
         self._z = self.rules.partition.z  # (5,) antecedent inputs, read by rules.update()
@@ -385,12 +385,13 @@ class TSFNNController(Controller):
             self.backend = "numba" if NUMBA.wanted(RUN_PERIODS.get()) else "numpy"
             if self.backend == "numba":
                 from ... import _numba  # only here: numba is imported when a T-S FNN grid runs with it
+                from . import kernel as grid_kernel
 
-                # the symmetric mode (tsfnn._numba) where every update is symmetric: r = 0 and the law with e
+                # the symmetric mode (.kernel) where every update is symmetric: r = 0 and the law with e
                 self._symmetric = not self.with_gamma and not np.any(self.r)
-                self._pend = _numba.new_pend(self._symmetric)
+                self._pend = grid_kernel.new_pend(self._symmetric)
                 part = self.rules.partition
-                p = _numba.pack_params(
+                p = grid_kernel.pack_params(
                     self.c_xi,
                     self._alpha,
                     self._gaussian,
@@ -405,9 +406,9 @@ class TSFNNController(Controller):
                     np.ascontiguousarray(part.centres),
                     np.ascontiguousarray(part._inv_half.reshape(-1)),
                 )
-                self._kernel = _numba.Kernel(p, self._mu, self._Theta, np.zeros((h, 10)), self._sig, self._pend)
+                self._kernel = grid_kernel.Kernel(p, self._mu, self._Theta, np.zeros((h, 10)), self._sig, self._pend)
                 _numba.warm_kernel(self._kernel)
-                bound = functools.partial(_numba.grid_step, *self._kernel)
+                bound = functools.partial(grid_kernel.grid_step, *self._kernel)
                 # Gaussian memberships are computed in the kernel: no Python frame between the loop and it
                 self.compute = bound if self._gaussian else self._compute_grid_given_memberships
                 self._bound = bound
@@ -418,7 +419,7 @@ class TSFNNController(Controller):
             self.compute = self._compute_dense
 
     def compiled_kernel(self):
-        """The kernel's arrays (a :class:`tsfnn._numba.Kernel`) when ``compute`` is the compiled kernel itself (the
+        """The kernel's arrays (a :class:`.kernel.Kernel`) when ``compute`` is the compiled kernel itself (the
         Gaussian grid with numba), else None. ``tsfnn.sim`` then may run its ideal loop compiled whole around it;
         ``signals()`` and ``A`` read the same arrays after it."""
         c = self.compute
@@ -436,15 +437,15 @@ class TSFNNController(Controller):
             self._flush()
         pend = self._pend
         if pend is not None:  # the kernel: apply its pending updates, then leave the symmetric mode
-            from ... import _numba
+            from . import kernel as grid_kernel
 
             if pend[2]:
                 Theta10 = self._kernel.Theta10
-                _numba.grid_flush(pend, Theta10)
+                grid_kernel.grid_flush(pend, Theta10)
                 self._Theta[...] = Theta10[:, pend[4:20].astype(np.intp)]
-                _numba.set_mode(pend, False)
+                grid_kernel.set_mode(pend, False)
             else:
-                _numba.grid_flush(pend, self._Theta)
+                grid_kernel.grid_flush(pend, self._Theta)
         return self._Theta
 
     def _init_grid(self) -> None:
@@ -494,11 +495,11 @@ class TSFNNController(Controller):
         self._n = 0
         self._Theta[...] = 0.0
         if self._pend is not None:
-            from ... import _numba
+            from . import kernel as grid_kernel
 
             self._pend[0] = 0.0
             self._kernel.Theta10[...] = 0.0
-            _numba.set_mode(self._pend, self._symmetric)
+            grid_kernel.set_mode(self._pend, self._symmetric)
         self._sig[...] = 0.0
         self._ls.reset()
         self._x_prev = None
