@@ -121,6 +121,11 @@ def register_kernel(kind: type, step, warm=None) -> None:
     _KINDS[kind] = _Kind(step, warm)
 
 
+def registered(kern) -> bool:
+    """Whether ``kern`` is of a registered kind (:func:`register_kernel`): the compiled loop can run it."""
+    return type(kern) in _KINDS
+
+
 def control_step(kern, t, x, u_prev):
     """The command (N, before saturation) of one control period of ``kern``, of any registered kind
     (:func:`register_kernel`). Compiled code only: the loop's one body calls it, and numba picks the kind's step by

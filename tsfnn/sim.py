@@ -713,6 +713,8 @@ class _CompiledChunks:
             return None
         from . import _numba  # loaded by the controller already
 
+        if not _numba.registered(kern[0] if type(kern) is tuple else kern):  # a kind the loop cannot compile
+            return None
         if type(kern) is tuple:  # PerCorner on a vehicle: one kernel per corner, all of one kind (a plain tuple)
             lever = getattr(sim.plant, "corner_levers", None)  # how the vehicle sums its corner states
             if lever is None:
