@@ -163,6 +163,7 @@ class Pair:
     against_value: float | None
     ratio: float | None  # None when the pair is left out
     left_out: str | None = None  # why: "subject diverged", ...
+    key: str = ""  # the values the two rows share (the pairing columns'), for a plot's axis
 
 
 @dataclass(frozen=True)
@@ -439,6 +440,23 @@ def describe_row(row: dict[str, Any], keys: Sequence[str] = ()) -> str:
     return f"{label}{inner} [case {row.get('case_id')}]"
 
 
+def _selector_text(selector: dict[str, Any]) -> str:
+    """``skyhook`` for ``{label = "skyhook"}``, else ``key = value, ...``."""
+    if list(selector) == ["label"] and isinstance(selector["label"], str):
+        return selector["label"]
+    return ", ".join(f"{k} = {v if isinstance(v, str) else _compact(v)}" for k, v in selector.items())
+
+
+def _key_text(row: dict[str, Any], keys: Sequence[str]) -> str:
+    """The row's values of the pairing columns that vary, short: ``seed 3, faults []``."""
+    parts = []
+    for k in keys:
+        v = _resolve(row, k)
+        if v is not _ABSENT and v is not None:
+            parts.append(f"{k.rsplit('.', 1)[-1]} {v if isinstance(v, str) else _compact(v)}")
+    return ", ".join(parts)
+
+
 def _compact(v: Any) -> str:
     from .config import toml_value
 
@@ -612,10 +630,12 @@ def judge(
         skip = {*FIXED_COLUMNS, *override_keys}
         metrics = sorted({k for r in results for k in r if k not in skip})
         raise _unknown(f"claim.{claim.id}.metric", metrics, "metric: no results column")
-    pkeys = pair_keys(claim, override_keys)
+    matched = pair_rows(claim, rows, override_keys)
+    # the rows are named by the pairing columns that tell the pairs apart (a seed), not by those all share
+    pkeys = [k for k in pair_keys(claim, override_keys) if len({_canonical(_resolve(r, k)) for r, _ in matched}) > 1]
     pairs: list[Pair] = []
     subject_failed = False
-    for srow, arow in pair_rows(claim, rows, override_keys):
+    for srow, arow in matched:
         s, s_why = _value(srow, claim.metric, by_id)
         if arow is None:
             a, a_why = claim.against, ""
@@ -628,7 +648,7 @@ def judge(
                 w for w in (f"subject {s_why}" if s is None else "", f"against {a_why}" if a is None else "") if w
             )
             subject_failed |= s is None and not s_why.endswith("undefined for this run")
-            pairs.append(Pair(sdesc, adesc, s, a, None, why))
+            pairs.append(Pair(sdesc, adesc, s, a, None, why, _key_text(srow, pkeys)))
             continue
         if not (a > 0 and math.isfinite(a)):
             raise ConfigError(
@@ -636,7 +656,7 @@ def judge(
                 f"{claim.metric} of the against row {adesc} is {a!r}: a ratio needs a value > 0 "
                 f"(the subject row {sdesc})",
             )
-        pairs.append(Pair(sdesc, adesc, s, a, s / a))
+        pairs.append(Pair(sdesc, adesc, s, a, s / a, None, _key_text(srow, pkeys)))
     used = [p.ratio for p in pairs if p.left_out is None]
     left_out = len(pairs) - len(used)
     if used:
@@ -693,8 +713,8 @@ def verdicts_markdown(verdicts: Sequence[Verdict]) -> list[str]:
     rows = []
     for v in verdicts:
         c = v.claim
-        against = f"{c.against:.4g}" if isinstance(c.against, float) else _compact(c.against)
-        relation = f"{_compact(c.subject)} / {against} {c.relation_text()}"
+        against = f"{c.against:.4g}" if isinstance(c.against, float) else _selector_text(c.against)
+        relation = f"{_selector_text(c.subject)} / {against} {c.relation_text()}"
         pairs = f"{len(v.used)}" + (f" ({len(v.left_out)} left out)" if v.left_out else "")
         rows.append(
             [
@@ -724,3 +744,187 @@ def _md_table(header: list, body: list[list]) -> list[str]:
         lines = ["| " + " | ".join(cell(h) for h in header) + " |", "|" + "---|" * len(header)]
         return lines + ["| " + " | ".join(cell(x) for x in row) + " |" for row in body]
     return table(header, body)
+
+
+def _plot(v: Verdict, path: Path) -> None:
+    """Each pair's subject and against values side by side with the threshold (left); each r_i with the
+    threshold and the mean's interval (right)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .batch.results import metric_unit
+
+    c = v.claim
+    pairs = list(v.pairs)
+    n = len(pairs)
+    x = np.arange(n)
+    unit = metric_unit(c.metric)
+    fig, (ax, axr) = plt.subplots(1, 2, figsize=(min(4 + 0.45 * n, 16) + 4, 4.2), width_ratios=[max(n, 2), 3])
+    s = np.array([np.nan if p.subject_value is None else p.subject_value for p in pairs])
+    a = np.array([np.nan if p.against_value is None else p.against_value for p in pairs])
+    w = 0.4
+    ax.bar(x - w / 2, s, w, label=f"subject: {_selector_text(c.subject)}", color="tab:blue")
+    ax.bar(
+        x + w / 2,
+        a,
+        w,
+        label=f"against: {_selector_text(c.against) if isinstance(c.against, dict) else c.against}",
+        color="tab:grey",
+    )
+    thr = c.threshold
+    for t in thr if isinstance(thr, tuple) else (thr,):
+        ax.hlines(t * a, x - w, x + w, colors="tab:red", linewidth=1.5, label=None)
+    ax.plot([], [], color="tab:red", label=f"threshold: against x {c.relation_text()}")
+    for i, p in enumerate(pairs):
+        if p.left_out is not None:
+            ax.annotate("left out", (i, 0), ha="center", va="bottom", rotation=90, color="tab:red", fontsize=8)
+    ax.set_xticks(
+        x,
+        [p.key or str(i + 1) for i, p in enumerate(pairs)],
+        rotation=60 if n > 3 else 0,
+        ha="right" if n > 3 else "center",
+        fontsize=7,
+    )
+    ax.set_ylabel(f"{c.metric} ({unit})" if unit else c.metric)
+    ax.legend(fontsize=7)
+    ax.set_title(c.id, fontsize=10)
+    used = [p.ratio for p in pairs if p.ratio is not None]
+    axr.plot(np.arange(len(used)), used, "o", color="tab:blue", label="r_i = subject / against")
+    for t in thr if isinstance(thr, tuple) else (thr,):
+        axr.axhline(t, color="tab:red", linewidth=1.5)
+    if v.mean_ratio is not None:
+        axr.axhline(v.mean_ratio, color="k", linewidth=1, label=f"mean {ratio_cell(v)}")
+        if v.ci_low is not None:
+            axr.axhspan(v.ci_low, v.ci_high, color="k", alpha=0.15, label=f"{v.confidence:.0%} interval")
+    axr.set_xlabel("pair")
+    axr.set_ylabel("ratio (1)")
+    axr.set_title(f"{v.verdict} ({len(used)} pairs)", fontsize=10)
+    axr.legend(fontsize=7)
+    fig.tight_layout()
+    from .io import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+
+
+def check(
+    claims: ClaimsFile,
+    out_dir: str | Path,
+    *,
+    from_dir: str | Path | None = None,
+    run_missing: bool = False,
+    engine: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
+    resume: bool = False,
+    progress: bool = True,
+) -> tuple[list[Verdict], int]:
+    """``tsfnn check``: run the cases the claims need (``out_dir/batch``, by :func:`tsfnn.batch.run_batch`), or
+    take them from the batch folder ``from_dir`` (the cases it lacks: an error, or run into ``out_dir/batch``
+    with ``run_missing``); judge every claim; write ``verdicts.md``, ``verdicts.json`` and ``claims/<id>.png``.
+
+    Returns the verdicts and the exit code: 0 every claim holds, 1 any fails or is inconclusive, 130 the batch was
+    interrupted (nothing judged). Raises ConfigError for bad arguments (before anything is written) and for a
+    claim that the results cannot judge (a metric column no row has, an ``against`` value <= 0).
+    """
+    import dataclasses as dc
+
+    from . import __version__
+    from .batch import read_results, run_batch
+    from .io import atomic_write_text
+
+    out = Path(out_dir)
+    sweep = claims.sweep
+    batch_dir = out / "batch"
+    results: list[dict[str, Any]] = []
+    batches: list[Path] = []
+    todo = sweep
+    if from_dir is not None:
+        from_dir = Path(from_dir)
+        if from_dir.resolve() == batch_dir.resolve():
+            raise ConfigError("--from", f"{from_dir} is this check's own batch folder; use --resume")
+        ids = {c.case_id for c in sweep.cases}
+        results = [r for r in read_results(from_dir).to_pylist() if r["case_id"] in ids]
+        batches.append(from_dir)
+        have = {r["case_id"] for r in results}
+        missing = tuple(c for c in sweep.cases if c.case_id not in have)
+        if missing and not run_missing:
+            rows = {r["case_id"]: r for r in case_rows(sweep)}
+            named = "; ".join(describe_row(rows[c.case_id], sweep.override_keys) for c in missing[:3])
+            more = f" and {len(missing) - 3} more" if len(missing) > 3 else ""
+            raise ConfigError(
+                "--from",
+                f"{from_dir} lacks {len(missing)} of the sweep's {len(sweep.cases)} cases ({named}{more}); "
+                "run them into --out with --run-missing",
+            )
+        todo = dc.replace(sweep, cases=missing) if missing else None
+    elif run_missing:
+        raise ConfigError("--run-missing", "runs what the --from batch lacks: it needs --from")
+    if todo is not None:
+        result = run_batch(
+            todo, batch_dir, engine=engine, workers=workers, address=address, resume=resume, progress=progress
+        )
+        if result.interrupted:
+            return [], 130
+        results += read_results(batch_dir).to_pylist()
+        batches.append(batch_dir)
+    rows = case_rows(sweep)
+    verdicts = [judge(c, rows, sweep.override_keys, claims.confidence, results=results) for c in claims.claims]
+
+    lines = [
+        f"# Verdicts: {claims.path.name if claims.path else 'claims'}",
+        "",
+        f"The sweep {sweep.name} ({len(sweep.cases)} cases); each claim's statistic is the mean over its pairs of"
+        f" r = subject / against, with its {claims.confidence:.0%} BCa bootstrap interval ({N_RESAMPLES} resamples);"
+        " share: the pairs on the claimed side.",
+        "",
+        *verdicts_markdown(verdicts),
+    ]
+    notes = [
+        f"- {v.claim.id}: left out {p.subject}" + (f" / {p.against}" if p.against else "") + f": {p.left_out}"
+        for v in verdicts
+        for p in v.left_out
+    ]
+    if notes:
+        lines += ["", "Left-out pairs:", "", *notes]
+    text = "\n".join(lines) + "\n"
+    provenance = {}
+    for b in batches:
+        resolved = b / "sweep.resolved.toml"
+        if resolved.is_file():
+            import tomllib
+
+            provenance[str(b)] = tomllib.loads(resolved.read_text()).get("provenance", {})
+    from .io import json_safe
+
+    doc = {
+        "tsfnn": __version__,
+        "claims_file": str(claims.path.resolve()) if claims.path else None,
+        "sweep": sweep.name,
+        "confidence": claims.confidence,
+        "n_resamples": N_RESAMPLES,
+        "seed": SEED,
+        "batches": {str(b): provenance.get(str(b), {}) for b in batches},
+        "claims": [v.as_dict() for v in verdicts],
+    }
+    (out / "claims").mkdir(parents=True, exist_ok=True)
+    for v in verdicts:
+        _plot(v, out / "claims" / f"{v.claim.id}.png")
+    atomic_write_text(out / "verdicts.json", json.dumps(json_safe(doc), indent=1, allow_nan=False) + "\n")
+    atomic_write_text(out / "verdicts.md", text)
+    return verdicts, 0 if all(v.verdict == "holds" for v in verdicts) else 1
+
+
+def summary(verdicts: Sequence[Verdict]) -> str:
+    """One line: how many hold, and which fail or are inconclusive."""
+    n = len(verdicts)
+    held = sum(v.verdict == "holds" for v in verdicts)
+    parts = [f"{held} of {n} claims hold"]
+    for what in ("fails", "inconclusive"):
+        ids = [v.claim.id for v in verdicts if v.verdict == what]
+        if ids:
+            parts.append(f"{what}: {', '.join(ids)}")
+    return "; ".join(parts)

@@ -4,6 +4,8 @@
     tsfnn batch SWEEP.toml --out DIR [--engine local|ray] [--workers N] [--address ADDR] [--resume]
                 [--keep trajectories|recordings] [--case-timeout SECONDS]
     tsfnn report DIR [--max-rate HZ]
+    tsfnn check CLAIMS.toml --out DIR [--from BATCH_DIR [--run-missing]] [--engine local|ray] [--workers N]
+                [--address ADDR] [--resume]
     tsfnn compare RUN_DIR... --out FILE.rrd [--max-rate HZ] [--open]
     tsfnn view RUN_DIR | BATCH_DIR | FILE.rrd | RUN_DIR RUN_DIR...
     tsfnn --version
@@ -11,8 +13,8 @@
 Exit codes: 0 success; 2 invalid input (one line on stderr naming the key and the reason, nothing written);
 3 the simulation diverged (the message gives the time and the state; what was simulated is written);
 4 some cases of a batch failed (diverged, raised or timed out: each is a row with its error); 1 some cases of a
-batch were lost (a worker died: run again with --resume), or tsfnn view (or compare --open, after writing) found
-no display; 130 interrupted (what finished is kept).
+batch were lost (a worker died: run again with --resume), or a claim of tsfnn check fails or is inconclusive,
+or tsfnn view (or compare --open, after writing) found no display; 130 interrupted (what finished is kept).
 """
 
 from __future__ import annotations
@@ -104,6 +106,19 @@ def _parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="tabulate and plot a batch folder", epilog=_exit_codes())
     rep.add_argument("dir", help="batch folder (with results.parquet)")
     rep.add_argument("--max-rate", type=_rate, default=None, metavar="HZ", help=_MAX_RATE_HELP)
+
+    ch = sub.add_parser(
+        "check", help="judge the claims of a claims file on its sweep's cases (docs/claims.md)", epilog=_exit_codes()
+    )
+    ch.add_argument("claims", help="claims TOML file")
+    ch.add_argument("--out", required=True, help="folder for verdicts.md, verdicts.json, claims/ and batch/")
+    ch.add_argument("--from", dest="from_dir", default=None, metavar="BATCH_DIR", help="judge this batch folder")
+    ch.add_argument("--run-missing", action="store_true", help="run the cases --from lacks into --out/batch")
+    ch.add_argument("--engine", choices=("local", "ray"), default="local", help="as for tsfnn batch")
+    ch.add_argument("--workers", type=int, default=None, help="parallel workers (default: all cores)")
+    ch.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
+    ch.add_argument("--resume", action="store_true", help="skip cases already finished in --out/batch")
+    ch.add_argument("--quiet", action="store_true", help="no progress output")
 
     c = sub.add_parser("compare", help="one rerun recording of several run folders, side by side", epilog=_exit_codes())
     c.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run folders (tsfnn run output), two or more")
@@ -238,6 +253,31 @@ def _cmd_report(args) -> int:
     return EXIT_OK
 
 
+def _cmd_check(args) -> int:
+    from .claims import check, load_claims, summary
+
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError("--workers", f"must be >= 1, got {args.workers}")
+    claims = load_claims(args.claims)
+    _check_out_dir(args.out)
+    verdicts, code = check(
+        claims,
+        args.out,
+        from_dir=args.from_dir,
+        run_missing=args.run_missing,
+        engine=args.engine,
+        workers=args.workers,
+        address=args.address,
+        resume=args.resume,
+        progress=not args.quiet,
+    )
+    if code == EXIT_INTERRUPTED:
+        return code
+    print((Path(args.out) / "verdicts.md").read_text(), end="")
+    print(f"tsfnn: {summary(verdicts)}; wrote {Path(args.out) / 'verdicts.md'}", file=sys.stderr)
+    return code
+
+
 def _cmd_compare(args) -> int:
     from .comparison import run_folder_cases, write_comparison
 
@@ -334,6 +374,7 @@ def main(argv: list[str] | None = None) -> int:
         "run": _cmd_run,
         "batch": _cmd_batch,
         "report": _cmd_report,
+        "check": _cmd_check,
         "compare": _cmd_compare,
         "view": _cmd_view,
     }
