@@ -204,6 +204,40 @@ def test_chattering_of_a_square_wave_and_the_fz_window():
     assert m["u_tv_12_13s_Nps"] == pytest.approx(9 * 2000 / 1.0)  # flips at 12.1 .. 12.9 s
 
 
+def test_the_experiments_metrics_windows_add_metrics_under_their_names():
+    from tsfnn.batch import case_id
+    from tsfnn.config import ConfigError
+
+    plain = config(duration=20.0)
+    static = plain.plant.static_tire_load_N
+    square = lambda t: np.where(t < 10.0, 0.0, np.where(np.floor((t - 10.0) * 10 + 1e-9) % 2 == 0, 1000.0, -1000.0))
+    fz = lambda t: static + np.where((t >= 18) & (t < 20), 5.0, 500.0)
+    mapping = {
+        "sim": {"duration": 20.0, "dt": DT},
+        "controller": {"type": "passive"},
+        "metrics": {"fz_windows": [[18.0, 20.0]], "chatter_windows": [[12.0, 20.0], [12.0, 13.0]]},
+    }
+    cfg = experiment_from_mapping(mapping)
+    m = compute_metrics(trajectory(cfg, u=square, u_cmd=square, F_z=fz), cfg)
+    assert m["fz_dev_18_20s_peak_N"] == pytest.approx(5.0) and m["fz_dev_18_20s_rms_N"] == pytest.approx(5.0)
+    assert m["fz_dev_17_19s_peak_N"] == pytest.approx(500.0)  # the paper's window stays
+    assert m["u_tv_12_20s_Nps"] == pytest.approx(79 * 2000 / 8.0, rel=1e-9)  # flips at 12.1 .. 19.9 s
+    assert m["u_tv_12_13s_Nps"] == pytest.approx(9 * 2000 / 1.0)
+    assert m["u_tv_10_20s_Nps"] == pytest.approx(99 * 2000 / 10.0, rel=1e-9)
+    # a config without [metrics] keeps its case id: the default section is not part of the resolved config
+    from tsfnn.configtools import to_mapping
+
+    assert "metrics" not in to_mapping(plain) and "metrics" in to_mapping(cfg)
+    empty = experiment_from_mapping(
+        {"sim": {"duration": 20.0, "dt": DT}, "controller": {"type": "passive"}, "metrics": {}}
+    )
+    assert case_id(empty) == case_id(plain)
+    assert case_id(cfg) != case_id(plain)
+    bad = {**mapping, "metrics": {"fz_windows": [[19.0, 18.0]]}}
+    with pytest.raises(ConfigError, match=r"metrics\.fz_windows\.0: must be \[start, end\] s with 0 <= start < end"):
+        experiment_from_mapping(bad)
+
+
 def test_settling_after_the_last_fault():
     tau, t_f = 0.5, 10.05
     cfg = config(duration=20.0, faults=[{"time": 2.0, "K_a_factor": 2.0}, {"time": t_f, "K_a_factor": 50.0}])

@@ -518,6 +518,7 @@ def pair_rows(
     for r in against:
         by_key.setdefault(tuple(_canonical(_resolve(r, k)) for k in pkeys), []).append(r)
     pairs = []
+    named_by = _telling(subjects, [k for k in override_keys if k not in _NOT_PAIRED])
     for r in subjects:
         partners = by_key.get(tuple(_canonical(_resolve(r, k)) for k in pkeys), [])
         if len(partners) != 1:
@@ -525,11 +526,16 @@ def pair_rows(
             on = f"equal on {', '.join(pkeys)}" if pkeys else "(no column to pair on)"
             raise ConfigError(
                 key,
-                f"the subject row {describe_row(r, pkeys)} has {what} among the against rows {on}; "
+                f"the subject row {describe_row(r, named_by)} has {what} among the against rows {on}; "
                 "narrow them with where or name the columns with pair_on",
             )
         pairs.append((r, partners[0]))
     return pairs
+
+
+def _telling(rows: list[dict[str, Any]], keys: Sequence[str]) -> list[str]:
+    """The keys whose values differ among ``rows``: what tells one row from another."""
+    return [k for k in keys if len({_canonical(_resolve(r, k)) for r in rows}) > 1]
 
 
 def _where(claim: Claim) -> str:
@@ -628,11 +634,16 @@ def judge(
         from .batch import FIXED_COLUMNS
 
         skip = {*FIXED_COLUMNS, *override_keys}
-        metrics = sorted({k for r in results for k in r if k not in skip})
-        raise _unknown(f"claim.{claim.id}.metric", metrics, "metric: no results column")
+        metrics = sorted({k for r in results for k in r if k not in skip and "." not in k})
+        close = difflib.get_close_matches(claim.metric, metrics, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ConfigError(
+            f"claim.{claim.id}.metric",
+            f"unknown metric {claim.metric!r}: no results column{hint}; the metrics: {', '.join(metrics)}",
+        )
     matched = pair_rows(claim, rows, override_keys)
     # the rows are named by the pairing columns that tell the pairs apart (a seed), not by those all share
-    pkeys = [k for k in pair_keys(claim, override_keys) if len({_canonical(_resolve(r, k)) for r, _ in matched}) > 1]
+    pkeys = _telling([r for r, _ in matched], pair_keys(claim, override_keys))
     pairs: list[Pair] = []
     subject_failed = False
     for srow, arow in matched:

@@ -44,6 +44,7 @@ __all__ = [
     "TireConfig",
     "SuspensionConfig",
     "MismatchConfig",
+    "MetricsConfig",
     "VehicleConfig",
     "VEHICLE_TYPES",
     "CORNERS",
@@ -399,6 +400,22 @@ class MismatchConfig:
         return dataclasses.replace(plant, m_s=plant.m_s * self.m_s_factor, m_us=plant.m_us * self.m_us_factor)
 
 
+@dataclass(frozen=True)
+class MetricsConfig:
+    """``[metrics]``: more windows of the windowed metrics than the paper's (F_z's deviation over 17-19 s, the
+    chattering index over 10-20 s), each (start, end) in s; a window adds its metrics under its own names:
+    ``fz_windows = [[18, 20]]`` gives ``fz_dev_18_20s_peak_N`` and ``fz_dev_18_20s_rms_N``, ``chatter_windows =
+    [[12, 20]]`` gives ``u_tv_12_20s_Nps`` (:func:`tsfnn.metrics.compute_metrics`). What is simulated is the same."""
+
+    fz_windows: tuple[tuple[float, float], ...] = ()  # s
+    chatter_windows: tuple[tuple[float, float], ...] = ()  # s
+
+    def validate(self) -> None:
+        for name in ("fz_windows", "chatter_windows"):
+            for i, (a, b) in enumerate(getattr(self, name)):
+                require(0 <= a < b, f"{name}.{i}", f"must be [start, end] s with 0 <= start < end, got {[a, b]}")
+
+
 def _road_type():
     from .road import RoadConfig
 
@@ -430,6 +447,7 @@ class ExperimentConfig:
     suspension: SuspensionConfig = field(default_factory=SuspensionConfig)
     mismatch: MismatchConfig = field(default_factory=MismatchConfig)
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    metrics: MetricsConfig = field(default_factory=MetricsConfig)
 
     @property
     def truth_plant(self) -> PlantConfig:
@@ -438,9 +456,13 @@ class ExperimentConfig:
         return self.mismatch.truth(self.plant)
 
     def resolved_keys(self) -> tuple[str, ...]:
-        """Every section; ``[vehicle]`` only for a half or full car (a quarter car's resolved config is unchanged)."""
+        """Every section; ``[vehicle]`` only for a half or full car (a quarter car's resolved config is unchanged),
+        ``[metrics]`` only when it adds a window (so that the case ids of every other config stay as they were)."""
         keys = tuple(f.name for f in dataclasses.fields(self))
-        return keys if self.vehicle.type != "quarter_car" else tuple(k for k in keys if k != "vehicle")
+        drop = {"vehicle"} if self.vehicle.type == "quarter_car" else set()
+        if self.metrics == MetricsConfig():
+            drop.add("metrics")
+        return tuple(k for k in keys if k not in drop)
 
     def validate(self) -> None:
         """The checks across sections, so that a bad case is refused before anything is stepped (a sweep too)."""
@@ -599,6 +621,7 @@ def experiment_from_mapping(data: dict[str, Any], *, base_dirs: tuple[Path, ...]
         ("suspension", SuspensionConfig),
         ("mismatch", MismatchConfig),
         ("vehicle", VehicleConfig),
+        ("metrics", MetricsConfig),
     ):
         if name in data:
             kwargs[name] = coerce(data[name], cls, name)

@@ -46,6 +46,9 @@ zs_settle_2pct_s                the same with the band 2% of max |z_s| after the
 fz_dev_17_19s_peak_N, _rms_N    max and RMS |F_z - static| over 17 <= t < 19 s (``fz_window``)
 u_tv_10_20s_Nps                 chattering: sum |u_{k+1} - u_k| over 10 <= t < 20 s, divided by 10 s
                                 (``chatter_window``)
+fz_dev_<a>_<b>s_peak_N, _rms_N  the same over each window [a, b] s of the experiment's ``[metrics] fz_windows``
+u_tv_<a>_<b>s_Nps               the same over each window of ``[metrics] chatter_windows`` (e.g. 12-20 s: after
+                                the pothole's transient)
 ident_err_end_si                ||sum_i w_i A_i - A||_F at the last row, A of eq. (4) with the current
                                 coefficients (entries in 1/s and 1/s^2 added as numbers)
 ident_err_end_ratio             the same divided by ||A||_F
@@ -485,16 +488,19 @@ def compute_metrics(
             t, c["z_s"], t_f, settle_band_frac * peak_after
         )
 
-    # F_z around 18 s (the paper's Fig. 6(a): "F_z stays fixed").
-    m = window_mask(t, fz_window, dt)
-    if m is not None:
-        out[f"fz_dev_{_tag(fz_window)}_peak_N"] = _peak(fz_dev[m])
-        out[f"fz_dev_{_tag(fz_window)}_rms_N"] = _rms(fz_dev[m])
+    # F_z around 18 s (the paper's Fig. 6(a): "F_z stays fixed"), and the windows of the config's [metrics].
+    extra = getattr(config, "metrics", None)
+    for window in (fz_window, *(extra.fz_windows if extra else ())):
+        m = window_mask(t, window, dt)
+        if m is not None:
+            out[f"fz_dev_{_tag(window)}_peak_N"] = _peak(fz_dev[m])
+            out[f"fz_dev_{_tag(window)}_rms_N"] = _rms(fz_dev[m])
 
     # Chattering: total variation of the applied force per second.
-    m = window_mask(t, chatter_window, dt)
-    if m is not None:
-        out[f"u_tv_{_tag(chatter_window)}_Nps"] = total_variation_rate(u[m], chatter_window[1] - chatter_window[0])
+    for window in (chatter_window, *(extra.chatter_windows if extra else ())):
+        m = window_mask(t, window, dt)
+        if m is not None:
+            out[f"u_tv_{_tag(window)}_Nps"] = total_variation_rate(u[m], window[1] - window[0])
 
     # Identification error ||sum_i w_i A_i - A||_F at the last row (entries in 1/s and 1/s^2), and relative to ||A||_F.
     from .linear_model import A_HAT_SIGNALS, identification_error
