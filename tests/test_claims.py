@@ -1,5 +1,6 @@
 """Claims: the paired statistic against known truths, pairing, left-out pairs, bad claims files, `tsfnn check`."""
 
+import dataclasses
 import json
 import math
 import textwrap
@@ -424,4 +425,59 @@ def test_check_on_ray_gives_the_local_verdicts(checked, tmp_path):
     ray = json.loads((out / "verdicts.json").read_text())["claims"]
     assert [(c["id"], c["verdict"], c["mean_ratio"], c["ci_low"]) for c in ray] == [
         (c["id"], c["verdict"], c["mean_ratio"], c["ci_low"]) for c in local
+    ]
+
+
+# ------------------------------------------------------------------------------------------------ the report
+
+
+def test_the_report_pairs_each_line_with_passive_on_the_seed_with_the_claims_statistic():
+    from tsfnn import report
+
+    rows = []
+    for seed in range(5):
+        for name, wk in (("passive", 1.0 + seed), ("skyhook", 0.6 * (1.0 + seed) + 0.01 * seed), ("lone", 2.0)):
+            if name == "lone" and seed > 0:
+                continue  # one case, seed 0: one pair
+            rows.append(
+                {
+                    "case_id": f"{name}{seed}",
+                    "status": "ok",
+                    "name": name,
+                    "_label": name,
+                    "road.seed": seed,
+                    "ddzs_wk_rms_mps2": wk,
+                    "u_peak_N": 0.0 if name == "passive" else 100.0,
+                }
+            )
+    groups = {}
+    for r in rows:
+        groups.setdefault((r["_label"],), []).append(r)
+    s = {
+        "rows": rows,
+        "label_key": "name",
+        "labels": ["lone", "passive", "skyhook"],
+        "swept": [],
+        "seed_keys": ["road.seed"],
+        "metric_keys": ["ddzs_wk_rms_mps2", "u_peak_N"],
+        "groups": groups,
+    }
+    ref, table = report.paired_rows(s, ["ddzs_wk_rms_mps2", "u_peak_N"])
+    assert ref == "passive"
+    by = {row[0]: row[1:] for row in table}
+    ratios = [(0.6 * (1.0 + k) + 0.01 * k) / (1.0 + k) for k in range(5)]
+    paired = claim(metric="ddzs_wk_rms_mps2", subject={"name": "skyhook"}, against={"name": "passive"})
+    v = judge(dataclasses.replace(paired, pair_on=("road.seed",)), rows, [])
+    assert v.mean_ratio == pytest.approx(np.mean(ratios))
+    assert by["skyhook"][0].startswith(f"{v.mean_ratio:.3g} [{v.ci_low:.3g}, {v.ci_high:.3g}]")
+    assert by["skyhook"][0].endswith("100% of 5")
+    assert by["skyhook"][1] == "–"  # passive's force is 0: no ratio
+    assert by["lone"][0] == "2 (one pair), 0% of 1"
+    assert report.headline_metrics(["u_peak_N", "ddphi_we_rms_radps2", "seat_av_mps2"])[:2] == [
+        "seat_av_mps2",
+        "ddphi_we_rms_radps2",
+    ]
+    assert report.headline_metrics(["u_peak_N", "tire_load_dyn_ratio", "ddzs_wk_rms_mps2"])[:2] == [
+        "ddzs_wk_rms_mps2",
+        "tire_load_dyn_ratio",
     ]

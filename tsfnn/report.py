@@ -120,8 +120,24 @@ def summarise(out_dir: str | Path) -> dict[str, Any]:
     }
 
 
-#: The metrics of the summary table, when the metrics module has them (others: in "All metrics").
-HEADLINE = ("ddzs_wk_rms_mps2", "zs_rms_m", "travel_peak_m", "fz_dev_peak_N", "fz_neg_time_s", "u_peak_N")
+#: The metrics of the summary table, when the metrics module has them (others: in "All metrics"): the quarter car's
+#: comfort, travel and tire load first; a half or full car's (:data:`VEHICLE_HEADLINE`) the seat's, pitch and roll.
+HEADLINE = (
+    "ddzs_wk_rms_mps2",
+    "travel_peak_m",
+    "tire_load_dyn_ratio",
+    "zs_rms_m",
+    "fz_dev_peak_N",
+    "fz_neg_time_s",
+    "u_peak_N",
+)
+VEHICLE_HEADLINE = ("seat_av_mps2", "ddtheta_we_rms_radps2", "ddphi_we_rms_radps2", "ddz_wk_rms_mps2")
+
+
+def headline_metrics(metrics: list[str]) -> list[str]:
+    """The summary's metrics among ``metrics``: a vehicle's when it has seat_av_mps2, else the quarter car's."""
+    names = VEHICLE_HEADLINE if "seat_av_mps2" in metrics else HEADLINE
+    return [m for m in names if m in metrics] or metrics[:6]
 
 
 def _ok(group: list[dict]) -> list[dict]:
@@ -192,6 +208,49 @@ def relative_rows(s: dict[str, Any], metrics: list[str]) -> list[list]:
             cells.append(f"{_mean_std(mine)[0] / base:.3g}" if mine and base and math.isfinite(base) else "–")
         out.append([*key, *cells])
     return out
+
+
+def paired_rows(s: dict[str, Any], metrics: list[str], confidence: float = 0.95) -> tuple[str | None, list[list]]:
+    """(baseline line, rows): for every other line and combination of the swept keys, each metric's paired mean
+    ratio to the baseline's (passive's, else the first line's) over the cases equal on the seed keys, with its
+    interval and the share of pairs below the baseline (:func:`tsfnn.claims.judge`, the statistic of `tsfnn
+    check`). A cell is ``–`` where the rows do not pair one to one or a baseline value is 0 (a passive force)."""
+    from .claims import Claim, judge
+
+    seed_keys = tuple(s["seed_keys"])
+    ref = passive_label(s) or (s["labels"][0] if s["labels"] else None)
+    if not seed_keys or ref is None:
+        return ref, []
+    base = {key[1:]: group for key, group in s["groups"].items() if key[0] == ref}
+    out = []
+    for key, group in s["groups"].items():
+        if key[0] == ref or key[1:] not in base:
+            continue
+        cells = []
+        for m in metrics:
+            claim = Claim(
+                id="paired",
+                text="",
+                metric=m,
+                subject={"_label": key[0]},
+                against={"_label": ref},
+                relation="<",
+                pair_on=seed_keys,
+                failed="ignore",
+            )
+            try:
+                v = judge(claim, [*group, *base[key[1:]]], [], confidence)
+            except ConfigError:  # no one-to-one pairing, or a baseline value of 0
+                cells.append("–")
+                continue
+            if v.mean_ratio is None:
+                cells.append("–")
+                continue
+            from .claims import ratio_cell
+
+            cells.append(f"{ratio_cell(v)}, {v.share:.0%} of {len(v.used)}")
+        out.append([*key, *cells])
+    return ref, out
 
 
 def _md_table(header: list, body: list[list]) -> list[str]:
@@ -302,7 +361,7 @@ def write_report(out_dir: str | Path, *, max_rate_hz: float | None = None) -> Pa
             "- the same in every finished case (left out below): "
             + ", ".join(f"`{m}` = {_fmt(v)}" for m, v in constants.items()),
         ]
-    headline = [m for m in HEADLINE if m in metrics] or metrics[:6]
+    headline = headline_metrics(metrics)
     header = [s["label_key"], *swept, "ok", "failed", *headline]
     lines += _md_table(
         header,
@@ -323,6 +382,19 @@ def write_report(out_dir: str | Path, *, max_rate_hz: float | None = None) -> Pa
             "",
         ]
         lines += _md_table([s["label_key"], *swept, *headline], relative)
+    ref, paired = paired_rows(s, headline)
+    if paired:
+        lines += [
+            "",
+            f"## Paired with `{ref}` on the same seed",
+            "",
+            f"Each line's cases paired with `{ref}`'s that share the seed keys"
+            f" ({', '.join(f'`{k}`' for k in s['seed_keys'])}) at the same swept values: the mean of the per-pair"
+            " ratios, its 95 % BCa bootstrap interval, and the share of pairs below the baseline (the statistic of"
+            " `tsfnn check`, docs/claims.md; `–` where the cases do not pair or the baseline's value is 0).",
+            "",
+        ]
+        lines += _md_table([s["label_key"], *swept, *headline], paired)
     # Every metric as its own table: a row per combination of the swept keys, a column per line.
     lines += [
         "",
