@@ -4,7 +4,8 @@
 
 A row per plant (healthy; the front-left springs x50 at 10.05 s; every corner's x50) and controller, each metric the
 mean (min-max) over the road seeds whose case finished ok ("k of n seeds" when not all did), and the last column
-the seat's vibration total value over the passive car's on the same seed and plant (mean, min-max). The front-left
+the seat's vibration total value over the passive car's on the same seed and plant (the mean ratio with its 95 %
+BCa interval, min-max: :func:`tsfnn.claims.paired_ratio`, the statistic of `tsfnn check`). The front-left
 corner's travel peak is given over the whole run and over the rows from the run's first fault on
 (``travel_after_fault_peak_m_fl``, left out of a run without a fault: blank on the healthy rows). The tire load
 deviation's peak after the fault (``fz_dev_after_fault_peak_N_fl``) is not a column: in every faulted case of the
@@ -22,6 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from tsfnn.batch import read_rows  # noqa: E402
+from tsfnn.claims import paired_ratio, ratio_cell  # noqa: E402
 from tsfnn.cli import run_main  # noqa: E402
 
 #: metric -> (column head, scale)
@@ -66,11 +68,7 @@ def table(out_dir) -> str:
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in rows:
         groups.setdefault((plant_of(r.get("faults")), r["name"]), []).append(r)
-    passive = {
-        (plant_of(r.get("faults")), r.get("road.seed")): r["seat_av_mps2"]
-        for r in rows
-        if r["name"] == "passive" and r["status"] == "ok"
-    }
+    passive = {plant: groups.get((plant, "passive"), []) for plant in PLANTS}
     head = ["plant", "controller", *(h for h, _ in COLUMNS.values()), "seat a_v / passive"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     controllers = list(dict.fromkeys(name for _, name in [*planned, *groups]))
@@ -86,12 +84,17 @@ def table(out_dir) -> str:
             for m, (_, scale) in COLUMNS.items():
                 vals = [r[m] * scale for r in ok if r.get(m) is not None]
                 cells.append(_spread(vals) if vals else "")
-            ratios = [
-                r["seat_av_mps2"] / passive[(plant, r.get("road.seed"))]
-                for r in ok
-                if (plant, r.get("road.seed")) in passive
-            ]
-            cells.append(_spread(ratios) if ratios else "")
+            if name == "passive":
+                cells.append("1")
+            else:
+                v = paired_ratio(
+                    [*group, *passive.get(plant, [])],
+                    "seat_av_mps2",
+                    subject={"name": name},
+                    against={"name": "passive"},
+                    pair_on=("road.seed",),
+                )
+                cells.append("" if v is None else f"{ratio_cell(v)} ({_g(v.min_ratio)}-{_g(v.max_ratio)})")
             lines.append(f"| {label} | {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

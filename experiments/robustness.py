@@ -166,21 +166,35 @@ def seeds_table(out_dir) -> str:
 
 def paired_table(out_dir, metric: str = "ddzs_wk_rms_mps2") -> str:
     """Per road seed, each controller's ``metric`` over the passive car's on the same seed and plant (ISO rows of
-    compare_seeds): the mean ratio (min-max) and on how many seeds it is below passive's."""
-    by: dict[tuple[str, str], dict[int, float]] = {}
+    compare_seeds): the mean ratio with its 95 % BCa interval, (min-max), and on how many seeds it is below
+    passive's (:func:`tsfnn.claims.paired_ratio`, the statistic of `tsfnn check`)."""
+    from tsfnn.claims import paired_ratio, ratio_cell
+
+    rows = []
     for r in _rows(out_dir, ("name", "ddzs_wk_rms_mps2"), "experiments/compare_seeds.toml"):
-        if r["status"] != "ok" or r.get("road.seed") is None or r.get(metric) is None:
+        if r.get("road.seed") is not None:
+            where, controller = _where(r["name"], r.get("faults"))
+            rows.append({**r, "_where": where, "_controller": controller})
+    lines = [
+        f"| scenario | controller | {metric} over passive's, same seed [95 % CI] (min-max) | below passive on |",
+        "|---|---|---|---|",
+    ]
+    for where, controller in dict.fromkeys((r["_where"], r["_controller"]) for r in rows):
+        if controller == "passive":
             continue
-        where, controller = _where(r["name"], r.get("faults"))
-        by.setdefault((where, controller), {})[int(r["road.seed"])] = r[metric]
-    lines = [f"| scenario | controller | {metric} over passive's, same seed | below passive on |", "|---|---|---|---|"]
-    for (where, controller), vals in by.items():
-        ref = by.get((where, "passive"), {})
-        ratios = [v / ref[k] for k, v in vals.items() if k in ref and ref[k] > 0]
-        if controller == "passive" or not ratios:
+        v = paired_ratio(
+            rows,
+            metric,
+            subject={"_controller": controller},
+            against={"_controller": "passive"},
+            where={"_where": where},
+            pair_on=("road.seed",),
+        )
+        if v is None:
             continue
-        below = sum(x < 1 for x in ratios)
-        lines.append(f"| {where} | {controller} | {_spread(ratios)} | {below} of {len(ratios)} seeds |")
+        below = round(v.share * len(v.used))
+        spread = f"{ratio_cell(v)} ({_g(v.min_ratio)}-{_g(v.max_ratio)})"
+        lines.append(f"| {where} | {controller} | {spread} | {below} of {len(v.used)} seeds |")
     return "\n".join(lines)
 
 

@@ -481,3 +481,51 @@ def test_the_report_pairs_each_line_with_passive_on_the_seed_with_the_claims_sta
         "ddzs_wk_rms_mps2",
         "tire_load_dyn_ratio",
     ]
+
+
+def _script(name):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, ROOT / "experiments" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_table_scripts_paired_columns_are_the_claims_statistic(tmp_path):
+    from tsfnn.batch.results import _write_results
+
+    fault = "[{ time = 10.05, K_a_factor = 50.0, K_t_factor = 50.0 }]"
+    rows = []
+    for seed in range(4):
+        for name, scale in (("passive", 1.0), ("lqr", 0.5 + 0.02 * seed)):
+            for faults, extra in (("[]", 1.0), (fault, 3.0)):
+                value = (1.0 + seed) * extra * scale
+                rows.append(
+                    {
+                        "case_id": f"{name}{seed}{extra}",
+                        "status": "ok",
+                        "error": None,
+                        "wall_s": 1.0,
+                        "name": name,
+                        "label": name,
+                        "controller.type": name,
+                        "road.seed": seed,
+                        "faults": faults,
+                        "metric:seat_av_mps2": value,
+                    }
+                )
+    _write_results(tmp_path / "results.parquet", rows, ["faults", "road.seed"], ["road.seed"])
+    text = _script("full_car_table").table(tmp_path)
+    truth = ratio_statistic([0.5 + 0.02 * s for s in range(4)])
+    expected = f"{truth[0]:.3g} [{truth[1]:.3g}, {truth[2]:.3g}] (0.5-0.56)"
+    lqr = [line for line in text.splitlines() if "| lqr |" in line]
+    assert len(lqr) == 2 and all(line.endswith(f"| {expected} |") for line in lqr), text
+    # robustness.py --seeds-table names compare_seeds' cases <scenario>_<controller>
+    for r in rows:
+        r["name"] = r["label"] = f"iso_{r['name']}"
+        r["metric:ddzs_wk_rms_mps2"] = r.pop("metric:seat_av_mps2")
+    _write_results(tmp_path / "results.parquet", rows, ["faults", "road.seed"], ["road.seed"])
+    table = _script("robustness").paired_table(tmp_path)
+    body = [line for line in table.splitlines() if "| lqr |" in line]
+    assert len(body) == 2 and all(f"| {expected} | 4 of 4 seeds |" in line for line in body), table

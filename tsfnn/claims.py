@@ -69,6 +69,7 @@ __all__ = [
     "case_rows",
     "pair_rows",
     "judge",
+    "paired_ratio",
     "ratio_statistic",
     "verdicts_markdown",
     "N_RESAMPLES",
@@ -687,6 +688,37 @@ def judge(
         elif claim.failed != "ignore" and verdict == "holds":
             verdict = "inconclusive"
     return Verdict(claim, confidence, tuple(pairs), verdict, mean, lo, hi, share, rmin, rmax)
+
+
+def paired_ratio(
+    rows: list[dict[str, Any]],
+    metric: str,
+    *,
+    subject: dict[str, Any],
+    against: dict[str, Any],
+    pair_on: Sequence[str],
+    where: dict[str, Any] | None = None,
+    confidence: float = 0.95,
+) -> Verdict | None:
+    """The paired statistic of ``subject``'s rows over ``against``'s (equal on ``pair_on``) for a table of rows,
+    as a claim "subject < against" judges it, failed pairs left out: the report's and the table scripts' paired
+    comparisons. None where the rows do not pair one to one, lack the metric, or a value of ``against`` is 0."""
+    claim = Claim(
+        id="paired",
+        text="",
+        metric=metric,
+        subject=subject,
+        against=against,
+        relation="<",
+        where=where or {},
+        pair_on=tuple(pair_on),
+        failed="ignore",
+    )
+    try:
+        v = judge(claim, rows, [], confidence)
+    except ConfigError:
+        return None
+    return v if v.mean_ratio is not None else None
 
 
 # ------------------------------------------------------------------------------------------------ the outputs

@@ -215,7 +215,7 @@ def paired_rows(s: dict[str, Any], metrics: list[str], confidence: float = 0.95)
     ratio to the baseline's (passive's, else the first line's) over the cases equal on the seed keys, with its
     interval and the share of pairs below the baseline (:func:`tsfnn.claims.judge`, the statistic of `tsfnn
     check`). A cell is ``–`` where the rows do not pair one to one or a baseline value is 0 (a passive force)."""
-    from .claims import Claim, judge
+    from .claims import paired_ratio, ratio_cell
 
     seed_keys = tuple(s["seed_keys"])
     ref = passive_label(s) or (s["labels"][0] if s["labels"] else None)
@@ -228,27 +228,9 @@ def paired_rows(s: dict[str, Any], metrics: list[str], confidence: float = 0.95)
             continue
         cells = []
         for m in metrics:
-            claim = Claim(
-                id="paired",
-                text="",
-                metric=m,
-                subject={"_label": key[0]},
-                against={"_label": ref},
-                relation="<",
-                pair_on=seed_keys,
-                failed="ignore",
-            )
-            try:
-                v = judge(claim, [*group, *base[key[1:]]], [], confidence)
-            except ConfigError:  # no one-to-one pairing, or a baseline value of 0
-                cells.append("–")
-                continue
-            if v.mean_ratio is None:
-                cells.append("–")
-                continue
-            from .claims import ratio_cell
-
-            cells.append(f"{ratio_cell(v)}, {v.share:.0%} of {len(v.used)}")
+            rows = [*group, *base[key[1:]]]
+            v = paired_ratio(rows, m, subject={"_label": key[0]}, against={"_label": ref}, pair_on=seed_keys)
+            cells.append("–" if v is None else f"{ratio_cell(v)}, {v.share:.0%} of {len(v.used)}")
         out.append([*key, *cells])
     return ref, out
 
