@@ -64,3 +64,24 @@ def test_an_unregistered_kind_is_not_offered_the_compiled_loop():
     with pytest.raises(KeyError):
         _numba.warm_kernel(ctl.kern)
     assert not Simulation(cfg, controller=ctl).compiled
+
+
+def test_an_outside_kind_never_enters_the_loops_disk_cache():
+    # The cache's index pickles each signature's types: an outside kind in it made every later process that lacks
+    # the kind's module fail to load the loop (ModuleNotFoundError) on its first compiled run.
+    import subprocess
+    import sys
+
+    cfg = experiment_from_mapping({"sim": {"duration": 0.01}, "controller": {"type": "passive"}})
+    Simulation(cfg, controller=SkyKernel(2500.0, True)).run()
+    assert _numba.closed_loop(SkyKernel(1.0, True).kern) is _numba._closed_loop_per_process
+    index = _numba._closed_loop._cache._cache_file._load_index()  # loads: no type from this module in it
+    assert all("Sky" not in repr(key) for key in index)
+    assert any("Sky" in repr(sig) for sig in _numba._closed_loop_per_process.signatures)  # it ran, named so
+    code = (
+        "from tsfnn.config import load_experiment; from tsfnn.sim import Simulation\n"
+        "s = Simulation(load_experiment('experiments/paper.toml', ['sim.duration=0.01']))\n"
+        "assert s.compiled; s.run(); print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]

@@ -22,9 +22,11 @@ loop is compiled (and cached) once per kind.
 Everything is compiled on first use and cached on disk next to each file (numba's ``cache=True``). numba keys a
 cache on the file of the function cached alone, so the loop's cache is keyed here on this file and on the files of
 the built-in kinds (:data:`_KIND_FILES`): editing a built-in kernel recompiles the loop. A kind registered from
-elsewhere is compiled into the loop the same way; its author clears the loop's cache after editing it
-(``__pycache__/_numba.*`` beside this file). The first compile takes about 10 s: :func:`compiling` prints an honest
-line on stderr and measures it, so that it is not counted as simulation time.
+elsewhere runs in the same loop compiled in its process alone, never cached (:func:`closed_loop`): the cache's
+index pickles the kernel's type, and a later process without that kind's module could not read the cache at all
+(measured: every compiled run of the next process ended in ModuleNotFoundError). The first compile takes about
+10 s: :func:`compiling` prints an honest line on stderr and measures it, so that it is not counted as simulation
+time.
 
 The loop (:func:`closed_loop`): rows k0 .. k1 - 1 of ``tsfnn.sim``'s ideal loop (the steps of its docstring) with
 MuJoCo's ``mj_step`` called from the C library the bindings loaded, and the kernel's step called directly: the same
@@ -93,8 +95,10 @@ def corner_states(lever, x, xs):
 class _Kind:
     """A registered kernel kind: its compiled step, and what else compiling it for a kernel takes (``warm``)."""
 
-    def __init__(self, step, warm):
+    def __init__(self, kind, step, warm):
         self.step, self.warm = step, warm
+        #: tsfnn's own kind: its loop is cached on disk (an outside kind's loop is compiled per process)
+        self.own = kind.__module__.split(".")[0] == __name__.split(".")[0]
 
 
 #: kernel kind (the namedtuple class) -> its :class:`_Kind`, filled by :func:`register_kernel`
@@ -118,7 +122,7 @@ def register_kernel(kind: type, step, warm=None) -> None:
     warm
         Optional ``warm(kern)``: compiles what else the kind uses, on a copy of ``kern`` (:func:`warm_kernel`).
     """
-    _KINDS[kind] = _Kind(step, warm)
+    _KINDS[kind] = _Kind(kind, step, warm)
 
 
 def registered(kern) -> bool:
@@ -310,12 +314,20 @@ def _bind_mj_step() -> None:
     _BINDING.ok = True
 
 
-def closed_loop():
-    """The compiled loop ``run(mj, kern, logs, k0, k1, x, state) -> (k, code)``, or None when ``mj_step`` cannot be
-    bound here (``loop_unavailable()`` says why)."""
+#: The same loop for kinds registered from outside tsfnn: compiled in each process, never written to the disk cache.
+_closed_loop_per_process = numba.njit(cache=False)(_closed_loop.py_func)
+
+
+def closed_loop(kern):
+    """The compiled loop ``run(mj, kern, logs, k0, k1, x, state) -> (k, code)`` for kernels like ``kern`` (the disk-
+    cached one for tsfnn's own kinds, a per-process one for a kind registered from outside), or None when ``mj_step``
+    cannot be bound here (``loop_unavailable()`` says why)."""
     if not _BINDING.tried:
         _bind_mj_step()
-    return _closed_loop if _BINDING.ok else None
+    if not _BINDING.ok:
+        return None
+    inner = kern.kernels[0] if type(kern) is Corners else kern
+    return _closed_loop if _KINDS[type(inner)].own else _closed_loop_per_process
 
 
 def entry_point(dispatcher, *args):

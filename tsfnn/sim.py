@@ -722,7 +722,7 @@ class _CompiledChunks:
             kern = _numba.corners_kernel(kern, lever)
         if len(sim.signal_names) != kern.sig.size:
             return None
-        run = _numba.closed_loop()
+        run = _numba.closed_loop(kern)
         return None if run is None else cls(sim, run, kern, _numba)
 
     def __init__(self, sim: Simulation, run, kern, _numba):
