@@ -262,9 +262,15 @@ class SensorConfig:
 @dataclass(frozen=True)
 class TireConfig:
     """``[tire]``: ``tendon`` is eq. (1)'s bilateral spring-damper; ``contact`` a unilateral MuJoCo contact with
-    the same K_t and C_t while in contact, so the wheel can leave the road (F_z = 0, never negative)."""
+    the same K_t and C_t while in contact, so the wheel can leave the road (F_z = 0, never negative); ``rolling``
+    the contact tire on the locus of a wheel of ``radius`` rolling over the profile (:mod:`tsfnn.rolling_tire`)
+    instead of the profile under the contact centre."""
 
-    model: Literal["tendon", "contact"] = "tendon"
+    model: Literal["tendon", "contact", "rolling"] = "tendon"
+    radius: float = 0.30  # m, the rolling tire's wheel (the models' wheel); only model = "rolling" reads it
+
+    def validate(self) -> None:
+        require(0 < self.radius <= 1.0, "radius", f"must be a wheel radius from above 0 to 1 m, got {self.radius!r}")
 
 
 @dataclass(frozen=True)

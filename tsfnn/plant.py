@@ -130,7 +130,7 @@ class QuarterCar:
         self.actuator_config = actuator = actuator or ActuatorConfig()
         self.tire_config = tire = tire or TireConfig()
         self.suspension_config = suspension = suspension or SuspensionConfig()
-        self.contact_tire = tire.model == "contact"
+        self.contact_tire = tire.model in ("contact", "rolling")  # the rolling tire is the contact tire on its locus
         self.bump_stops = suspension.travel_limit is not None
         if actuator.time_constant == 0 and actuator.delay == 0 and not self.contact_tire and not self.bump_stops:
             self.model = mujoco.MjModel.from_xml_path(str(model_path))  # the ideal plant, exactly as the file says
@@ -209,7 +209,7 @@ class QuarterCar:
             act.delay = actuator.delay
             act.nsample = int(math.ceil(actuator.delay / sim.dt - 1e-9)) + 2  # samples back to t - delay, and a spare
             act.interp = 0  # zero-order hold: the command is piecewise constant anyway
-        if tire.model == "contact":
+        if tire.model in ("contact", "rolling"):
             for g in ("wheel_contact", "road_surface"):
                 spec.geom(g).contype = 1
                 spec.geom(g).conaffinity = 1

@@ -67,6 +67,7 @@ from .controllers.base import RUN_PERIODS, PerCorner
 from .diagnostics import diagnose
 from .plant import COEFFICIENTS
 from .road import make_road
+from .rolling_tire import RollingRoad
 from .trajectory import BUMP_COLUMN, COLUMNS, MEASURED_COLUMNS, Divergence, Trajectory, vehicle_columns
 from .vehicles import make_plant
 
@@ -159,6 +160,8 @@ class Simulation:
         self.plant = plant = make_plant(config)  # the truth: the quarter car's [plant] with the [mismatch] masses
         self.vehicle = config.vehicle.type != "quarter_car"  # a half or full car: several corners and actuators
         road = make_road(config.road, config.vehicle.track_front) if self.vehicle else make_road(config.road)
+        if config.tire.model == "rolling":  # the wheel rides the locus of its rolling circle (tsfnn.rolling_tire)
+            road = RollingRoad(road, config.tire.radius, config.road.speed)
         self.ran = config  # the trajectory's config: a controller object given here is named by its class
         whole = getattr(config.controller, "design", "corner") == "vehicle"
         self._owns_controller = controller is None  # built here, so closed here (close); a given one is the caller's

@@ -1,0 +1,161 @@
+"""The rolling tire (tsfnn.rolling_tire): the envelope against its plain reference and against closed forms, the
+MuJoCo height-field model against the envelope, and the tire in the loop."""
+
+import dataclasses
+import math
+
+import mujoco
+import numpy as np
+import pytest
+from scipy.integrate import cumulative_trapezoid
+
+from tsfnn.config import ConfigError, PlantConfig, SimConfig, load_experiment
+from tsfnn.road import make_road, road_config_from_mapping
+from tsfnn.rolling_tire import envelope, envelope_reference, surface_model
+from tsfnn.sim import simulate
+
+R = 0.30  # m
+
+
+def _road(speed, *segments):
+    return make_road(road_config_from_mapping({"type": "sequence", "speed": speed, "segments": list(segments)}))
+
+
+ROCK_AND_POTHOLE = (  # the paper's two features, 0.7 m apart at 1 m/s
+    {"type": "bump", "height": 0.03, "length": 0.3, "position": 0.5},
+    {"type": "pothole", "height": 0.03, "length": 0.5, "position": 1.2},
+)
+
+
+def _rough(t):
+    """A profile evaluated element by element (bit for bit whatever the array): 1 cm and 2 mm ripples, m and m/s."""
+    w1, w2 = 2 * math.pi * 3.0, 2 * math.pi * 41.0
+    return 0.01 * np.sin(w1 * t) + 0.002 * np.sin(w2 * t), 0.01 * w1 * np.cos(w1 * t) + 0.002 * w2 * np.cos(w2 * t)
+
+
+@pytest.mark.parametrize("speed", [1.0, 20.0])
+def test_envelope_equals_its_plain_reference(speed):
+    t = np.arange(0.0, 2.0, 0.0005)[::37]  # uniform; every 37th step so that the reference stays quick
+    fast = envelope(_rough, t, R, speed)
+    slow = envelope_reference(_rough, t, R, speed)
+    assert np.array_equal(fast[0], slow[0]) and np.array_equal(fast[1], slow[1])
+    # on an ISO road too, whose harmonic sum differs in its last bits with the length of the array it is given
+    road = make_road(road_config_from_mapping({"type": "iso8608", "road_class": "D", "speed": speed, "seed": 3}))
+    fast, slow = envelope(road.sample, t, R, speed), envelope_reference(road.sample, t, R, speed)
+    np.testing.assert_allclose(fast[0], slow[0], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(fast[1], slow[1], rtol=1e-9, atol=1e-9)
+
+
+def test_a_radius_below_the_spacing_is_the_profile_bit_for_bit():
+    road = _road(20.0, *ROCK_AND_POTHOLE)
+    t = np.arange(0.0, 0.2, 0.0005)
+    z, dz = envelope(road.sample, t, 1e-3, 20.0)  # v dt / 2 = 5 mm > 1 mm
+    z0, dz0 = road.sample(t)
+    assert np.array_equal(z, z0) and np.array_equal(dz, dz0)
+
+
+def test_a_step_is_met_before_the_contact_centre_reaches_it():
+    # A step up of h < R at s0: the circle touches the edge when its centre is xi before it, at the height
+    # h - R + sqrt(R^2 - xi^2) (and never below the flat road).
+    h, s0, v = 0.05, 1.0, 1.0
+    road = _road(v, {"type": "step", "height": h, "position": s0})
+    t = np.arange(0.0, 2.0, 0.0005)
+    z, _ = envelope(road.sample, t, R, v, spacing_m=1e-5)
+    xi = np.clip(s0 - v * t, 0.0, None)  # m before the edge
+    closed = np.where(xi < R, np.maximum(h - R + np.sqrt(np.maximum(R * R - xi * xi, 0.0)), 0.0), 0.0)
+    np.testing.assert_allclose(z, closed, rtol=0, atol=1e-5)  # the edge's first-order error: slope x spacing
+    assert z[np.searchsorted(t, (s0 - 0.1) / v)] > 0.03  # 0.1 m before the edge the wheel has climbed 3.3 cm
+
+
+def test_a_pit_narrower_than_the_wheel_is_bridged():
+    # A pit of width w and depth 0.05 m > R - sqrt(R^2 - (w/2)^2): the wheel rests on both edges.
+    w, v = 0.2, 1.0
+    road = _road(v, {"type": "step", "height": -0.05, "position": 1.0, "length": w})
+    t = np.arange(0.0, 2.0, 0.0005)
+    z, _ = envelope(road.sample, t, R, v, spacing_m=1e-5)
+    assert z.min() == pytest.approx(-(R - math.sqrt(R * R - (w / 2) ** 2)), abs=1e-5)  # -17.2 mm, not -50
+    z_point, _ = road.sample(t)
+    assert z_point.min() == pytest.approx(-0.05)
+
+
+def test_the_rate_is_the_roads_rate_at_the_touching_point():
+    # Envelope theorem: dz_env/dt = dz_r at the maximising point. The envelope is continuous (kinks where the
+    # contact point jumps, no steps), so the rate integrates to the envelope itself.
+    v = 20.0
+    road = _road(v, *ROCK_AND_POTHOLE)
+    t = np.arange(0.0, 0.12, 0.00005)
+    z, dz = envelope(road.sample, t, R, v, spacing_m=1e-4)
+    assert np.abs(dz).max() > 1.0  # m/s: the rock at 20 m/s
+    # within the trapezoid's error at the kinks, about (rate jump) dt / 8 each: 4e-5 m at the rock's foot; the rate
+    # under the contact centre instead would miss by centimetres (it is 0 while the wheel already climbs)
+    np.testing.assert_allclose(z - z[0], cumulative_trapezoid(dz, t, initial=0.0), rtol=0, atol=2e-4)
+
+
+def _quasi_static(K_t_factor=100.0):
+    plant = dataclasses.replace(PlantConfig(), K_t=PlantConfig().K_t * K_t_factor)
+    return plant, SimConfig()
+
+
+def test_the_height_field_model_follows_the_envelope_within_a_millimetre():
+    # The physics check: a MuJoCo sphere on a height field of the profile, driven at 1 m/s with the tire x100,
+    # carries the hub along the envelope (the issue's quasi-static validation; measured 0.52 mm at the rock's foot,
+    # where the rigid circle meets the flank at once).
+    v, cell = 1.0, 0.005
+    plant, sim = _quasi_static()
+    road = _road(v, *ROCK_AND_POTHOLE)
+    s = np.arange(-0.5, 2.5 + cell / 2, cell)
+    model = surface_model(plant, sim, s, road.sample(s / v)[0], R, ring_mass_kg=4.0)
+    data = mujoco.MjData(model)
+    x, wheel = model.joint("road_x"), model.joint("wheel_z").qposadr[0]
+    t = np.arange(0.0, 1.9 / v, sim.dt)
+    z_u = np.empty(t.size)
+    for k, tk in enumerate(t):
+        data.qpos[x.qposadr[0]], data.qvel[x.dofadr[0]] = -v * tk, -v
+        z_u[k] = data.qpos[wheel]
+        mujoco.mj_step(model, data)
+    z_env, _ = envelope_reference(road.sample, t[::10], R, v, spacing_m=0.0005)
+    assert np.abs(z_u[::10] - z_env).max() < 1e-3
+    # The crests are reached (the rock's crest is convex; the pothole's bottom has a radius of curvature of
+    # 0.42 m > R), but the wheel climbs the rock 16 mm before its foot, where the contact centre still reads 0.
+    assert z_env.max() == pytest.approx(0.03, abs=1e-6) and z_env.min() == pytest.approx(-0.03, abs=1e-6)
+    early = (t[::10] > 0.47) & (t[::10] < 0.5)
+    assert z_env[early].max() > 1e-3 and road.sample(t[::10][early])[0].max() == 0.0
+
+
+def _experiment(tmp_path, tire, duration=1.9, speed=1.0, K_t=PlantConfig().K_t * 100):
+    segments = "".join(
+        f'\n[[road.segments]]\ntype = "{s["type"]}"\nheight = {s["height"]}\nlength = {s["length"]}\n'
+        f"position = {s['position']}\n"
+        for s in ROCK_AND_POTHOLE
+    )
+    path = tmp_path / f"{tire.replace('=', '_').replace(' ', '')}.toml"
+    path.write_text(
+        f'[controller]\ntype = "passive"\n[plant]\nK_t = {K_t}\n[sim]\nduration = {duration}\n'
+        f"initial_state = [0.0, 0.0, 0.0, 0.0]\n[tire]\n{tire}\n"
+        f'[road]\ntype = "sequence"\nspeed = {speed}\n{segments}'
+    )
+    return load_experiment(path)
+
+
+def test_the_rolling_tire_in_the_loop_follows_the_locus(tmp_path):
+    traj = simulate(_experiment(tmp_path, 'model = "rolling"'))
+    c = traj.columns
+    road = _road(1.0, *ROCK_AND_POTHOLE)
+    z_env, _ = envelope_reference(road.sample, c["t"][::10], R, 1.0, spacing_m=0.0005)
+    assert np.abs(c["z_u"][::10] - z_env).max() < 1e-3
+    point = simulate(_experiment(tmp_path, 'model = "contact"'))
+    early = (c["t"] > 0.47) & (c["t"] < 0.5)  # before the rock's foot: the wheel climbs, the point does not
+    assert c["z_u"][early].max() > 1e-3 and np.abs(point.columns["z_u"][early]).max() < 1e-4
+
+
+def test_a_tiny_radius_is_the_contact_tire_bit_for_bit(tmp_path):
+    rolling = simulate(_experiment(tmp_path, 'model = "rolling"\nradius = 0.0001', speed=20.0, K_t=175500.0))
+    contact = simulate(_experiment(tmp_path, 'model = "contact"', speed=20.0, K_t=175500.0))
+    for name in ("z_s", "z_u", "F_z", "z_r", "dz_r"):
+        assert np.array_equal(rolling.columns[name], contact.columns[name]), name
+
+
+@pytest.mark.parametrize("radius", [0.0, -0.3, 1.5, float("nan")])
+def test_a_bad_radius_is_refused_naming_the_key(tmp_path, radius):
+    with pytest.raises(ConfigError, match=r"tire\.radius"):
+        _experiment(tmp_path, f'model = "rolling"\nradius = {radius}')
