@@ -116,7 +116,7 @@ def test_the_height_field_model_follows_the_envelope_within_a_millimetre():
     z_env, _ = envelope_reference(road.sample, t[::10], R, v, spacing_m=0.0005)
     assert np.abs(z_u[::10] - z_env).max() < 1e-3
     # The crests are reached (the rock's crest is convex; the pothole's bottom has a radius of curvature of
-    # 0.42 m > R), but the wheel climbs the rock 16 mm before its foot, where the contact centre still reads 0.
+    # 0.42 m > R), but the wheel climbs the rock 19 mm before its foot, where the contact centre still reads 0.
     assert z_env.max() == pytest.approx(0.03, abs=1e-6) and z_env.min() == pytest.approx(-0.03, abs=1e-6)
     early = (t[::10] > 0.47) & (t[::10] < 0.5)
     assert z_env[early].max() > 1e-3 and road.sample(t[::10][early])[0].max() == 0.0
@@ -159,3 +159,12 @@ def test_a_tiny_radius_is_the_contact_tire_bit_for_bit(tmp_path):
 def test_a_bad_radius_is_refused_naming_the_key(tmp_path, radius):
     with pytest.raises(ConfigError, match=r"tire\.radius"):
         _experiment(tmp_path, f'model = "rolling"\nradius = {radius}')
+
+
+def test_a_radius_is_the_rolling_tires_alone(tmp_path):
+    with pytest.raises(ConfigError, match=r'tire\.radius: only model = "rolling" has a radius'):
+        _experiment(tmp_path, 'model = "contact"\nradius = 0.25')
+    from tsfnn.configtools import to_mapping
+
+    assert to_mapping(_experiment(tmp_path, 'model = "contact"').tire) == {"model": "contact"}
+    assert to_mapping(_experiment(tmp_path, 'model = "rolling"').tire) == {"model": "rolling", "radius": 0.3}

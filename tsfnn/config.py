@@ -267,10 +267,16 @@ class TireConfig:
     instead of the profile under the contact centre."""
 
     model: Literal["tendon", "contact", "rolling"] = "tendon"
-    radius: float = 0.30  # m, the rolling tire's wheel (the models' wheel); only model = "rolling" reads it
+    radius: float = 0.30  # m, the rolling tire's wheel (the models' wheel); only model = "rolling" has one
 
     def validate(self) -> None:
         require(0 < self.radius <= 1.0, "radius", f"must be a wheel radius from above 0 to 1 m, got {self.radius!r}")
+        if self.model != "rolling":
+            require(self.radius == 0.30, "radius", f'only model = "rolling" has a radius; model is {self.model!r}')
+
+    def resolved_keys(self) -> tuple[str, ...]:
+        """The keys that mean something for this model (the resolved config writes only these)."""
+        return ("model", "radius") if self.model == "rolling" else ("model",)
 
 
 @dataclass(frozen=True)

@@ -18,8 +18,9 @@ two tracks of a vehicle). The profile along the road is the road sampled in time
 
 Why the envelope and not a MuJoCo height field under a sphere: both give the same hub motion (the height-field model
 of :func:`surface_model` is kept as the physics check of the envelope, within 1 mm in the tests), but the height
-field's collision costs 40 to 130 times a bare quarter-car step (measured: 345 us a step with 1 cm cells, 1030 us
-with 2 mm cells, against 8 to 31 us; RK4 collides four times a step), while the envelope is computed once per run.
+field's collision costs 20 to 130 times a bare quarter-car step (measured: 176-385 us a step with 5 mm cells, 1030 us
+with 2 mm cells, against 8 to 31 us; RK4 collides four times a step), while the envelope is computed once per run
+(68 ms for the 20 s paper road, docs/fidelity.md).
 The rigid circle is the geometric limit: a real tire also deforms around an obstacle and smooths it further
 (effective-road-plane models such as Schmeitz's tandem cams), which this model does not claim.
 """
