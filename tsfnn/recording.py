@@ -706,9 +706,12 @@ def _log_signals(rec, traj, config, corners: tuple[str, ...] | None = None) -> N
             A_hat = np.column_stack([internals.pop(s) for s in names])  # (n, 16)
             internals[f"A_hat_norm_{c}"] = np.linalg.norm(A_hat, axis=1)
             _log_A_hat(rec, f"_{c}", A_hat, t)
+    from .controllers import signal_units
+
+    declared = signal_units(config.controller)  # an FMU's outputs have the units of its model description
     for i, (name, values) in enumerate(internals.items()):
         values = np.asarray(values, dtype=float)
-        info = _INTERNALS.get(name) or SignalInfo(name, "", PALETTE[i % len(PALETTE)], held=True)
+        info = _INTERNALS.get(name) or SignalInfo(name, declared.get(name, ""), PALETTE[i % len(PALETTE)], held=True)
         if corners is not None:
             info = _corner_internal_info(name, corners) or info
         _series(rec, f"/internals/{name}", info)

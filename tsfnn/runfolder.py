@@ -32,6 +32,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .config import ConfigError, ExperimentConfig, config_hash, dumps_toml, to_mapping
+from .controllers import signal_units
 from .io import atomic_path, atomic_write_text, json_safe
 from .metrics import compute_metrics
 from .provenance import git_commit, provenance
@@ -100,8 +101,10 @@ def signals_table(traj: Trajectory, config: ExperimentConfig | None = None, labe
         return None
     cols = {"t": float64_column(traj.columns["t"])}
     cols.update({k: float64_column(v) for k, v in traj.signals.items()})
-    # The controllers' internals have no declared units: "" (unknown) rather than a guess.
-    units = {"t": "s", **{k: "" for k in traj.signals}}
+    # A controller's internals have the units its config declares (an FMU's model description), else "" (unknown)
+    # rather than a guess.
+    declared = signal_units(config.controller) if config is not None else {}
+    units = {"t": "s", **{k: declared.get(k, "") for k in traj.signals}}
     identity = run_identity(config, label) if config is not None else {}
     return annotate(pa.Table.from_arrays(list(cols.values()), names=list(cols)), units, **identity)
 

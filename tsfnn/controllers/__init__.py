@@ -53,12 +53,13 @@ __all__ = [
     "shipped_modules",
     "check_buildable",
     "module_root",
+    "signal_units",
 ]
 
 #: The entry-point group that maps short ``[controller] type`` names to controllers.
 ENTRY_POINT_GROUP = "tsfnn.controllers"
 #: The built-in types, each registered in pyproject.toml as ``<type> = "tsfnn.controllers.<type>"``.
-CONTROLLER_TYPES = ("tsfnn", "passive", "skyhook", "lqr", "backstepping", "constant", "mpc", "hinf")
+CONTROLLER_TYPES = ("tsfnn", "passive", "skyhook", "lqr", "backstepping", "constant", "mpc", "hinf", "fmu")
 #: The type of a ``[controller]`` table that names none: the paper's.
 DEFAULT_TYPE = "tsfnn"
 
@@ -290,6 +291,9 @@ def controller_config_from_mapping(data: Any, prefix: str = "controller", *, bas
                 raise ConfigError(f"{prefix}.{key}", f"must be finite, got {value!r}")
         return _mapping_config(type_name, tuple(data))(**data)
     try:
+        resolve_paths = getattr(spec.config_cls, "resolve_paths", None)  # files named relative to the experiment
+        if resolve_paths is not None:
+            data = resolve_paths(data, dirs or (Path.cwd(),), prefix)
         return from_mapping(spec.config_cls, data, prefix)
     except ConfigError:
         raise
@@ -349,7 +353,11 @@ def build_controller(config, plant, control_period: float) -> Controller:
 def controller_source(config) -> dict[str, str] | None:
     """``{"controller_module": file, "controller_sha256": hex}`` of a controller from outside tsfnn, else None."""
     instance = getattr(config, "_instance", None)
-    path = _source_file(type(instance)) if instance is not None else _spec_of(config).source
+    source_file = getattr(config, "source_file", None)  # a built-in that runs a file from outside (an FMU)
+    if source_file is not None:
+        path = source_file()
+    else:
+        path = _source_file(type(instance)) if instance is not None else _spec_of(config).source
     if path is None or Path(path).resolve().is_relative_to(Path(__file__).resolve().parent.parent):
         return None
     return {"controller_module": path, "controller_sha256": hashlib.sha256(Path(path).read_bytes()).hexdigest()}
@@ -380,7 +388,9 @@ def shipped_modules(configs: Iterable[Any]) -> list[str]:
     """The files and package folders a Ray worker needs for these controller configs (``runtime_env`` py_modules):
     the top-level module of each import-path controller that is not an installed package."""
     out: dict[str, None] = {}
+    files: list[str] = []
     for config in configs:
+        files.extend(getattr(config, "shipped_files", tuple)())  # an FMU: a file beside no module
         type_name = getattr(config, "TYPE", "")
         if ":" not in type_name:
             continue
@@ -391,16 +401,28 @@ def shipped_modules(configs: Iterable[Any]) -> list[str]:
         path = Path(paths[0]) if paths else Path(module.__file__ or "")
         if path.name and not {"site-packages", "dist-packages"} & set(path.parts):
             out[str(path.resolve())] = None
+    if files:
+        from .fmu import files_package
+
+        out[files_package(files)] = None
     return list(out)
+
+
+def signal_units(config) -> dict[str, str]:
+    """The units of a controller's signals that its config declares (``signal_units()``; an FMU's model
+    description), by signal name; the rest have none known."""
+    units = getattr(config, "signal_units", None)
+    return dict(units()) if units is not None else {}
 
 
 def check_buildable(configs: Iterable[Any]) -> None:
     """Build each distinct controller from outside tsfnn once (``configs``: experiments), so that a constructor
-    that raises is a ConfigError before a batch starts; the built-ins are checked by their configs."""
+    that raises is a ConfigError before a batch starts; the built-ins are checked by their configs, except those
+    whose config says ``BUILD_CHECK`` (an FMU, which only its instantiation checks whole)."""
     seen = set()
     for config in configs:
         c = config.controller
-        if getattr(c, "_instance", None) is not None or _spec_of(c).builtin:
+        if getattr(c, "_instance", None) is not None or (_spec_of(c).builtin and not getattr(c, "BUILD_CHECK", False)):
             continue
         key = (repr(to_mapping(c)), config.plant, config.sim.control_period)
         if key not in seen:
