@@ -126,7 +126,7 @@ def _describe(path: str, mtime_ns: int, size: int) -> Description:
     import fmpy
     from fmpy.model_description import read_model_description
 
-    key = "controller.path"
+    key = "path"  # under [controller]: from_mapping puts the prefix in front
     if not zipfile.is_zipfile(path):
         raise ConfigError(key, f"{path} is not an FMU: not a zip archive")
     try:
@@ -161,12 +161,12 @@ def _describe(path: str, mtime_ns: int, size: int) -> Description:
 
 
 def describe(path: str | Path) -> Description:
-    """The FMU at ``path``, read once per process while the file is unchanged (ConfigError naming controller.path)."""
+    """The FMU at ``path``, read once per process while the file is unchanged (ConfigError naming ``path``)."""
     p = Path(path)
     try:
         st = p.stat()
     except OSError as err:
-        raise ConfigError("controller.path", f"cannot read {path}: {err.strerror or err}") from None
+        raise ConfigError("path", f"cannot read {path}: {err.strerror or err}") from None
     return _describe(str(p), st.st_mtime_ns, st.st_size)
 
 
@@ -356,7 +356,10 @@ class FMUController(Controller):
         from fmpy.fmi2 import FMU2Slave
         from fmpy.fmi3 import FMU3Slave
 
-        self.desc = desc = describe(config.path)
+        try:
+            self.desc = desc = describe(config.path)
+        except ConfigError as err:  # the file changed since its config was read
+            raise err.under("controller") from None
         self.period = float(control_period)
         self._version = desc.fmi_version
         v = desc.variables
