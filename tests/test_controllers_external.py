@@ -65,7 +65,8 @@ def test_the_built_ins_are_the_entry_points_of_the_installed_package():
         for name in CONTROLLER_TYPES
     }
     for name in CONTROLLER_TYPES:
-        assert controller_config_from_mapping({"type": name}).TYPE == name
+        if name != "fmu":  # an FMU needs its file (tests/test_fmu.py)
+            assert controller_config_from_mapping({"type": name}).TYPE == name
 
 
 def test_an_import_path_class_gives_the_built_in_trajectory_bit_for_bit(tmp_path):

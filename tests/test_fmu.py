@@ -357,19 +357,24 @@ def _sweep(folder: Path, fmus, segfault: bool = False) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "sky.fmu").write_bytes(fmus["skyhook3"].read_bytes())
     (folder / "faulty.fmu").write_bytes(fmus["faulty"].read_bytes())
-    cases = ['[[cases]]\nname = "skyhook"\ncontroller = { type = "skyhook", c_sky = 6000.0 }\n']
+    (folder / "base.toml").write_text(
+        '[sim]\nduration = 0.3\n\n[road]\ntype = "bump"\nstart = 0.1\n\n[controller]\ntype = "skyhook"\n'
+        "c_sky = 6000.0\n"
+    )
+    fmu = '"controller.type" = "fmu"\n"controller.inputs" = { dz_s = "dz_s" }\n"controller.output" = "force"\n'
+    cases = ['[[cases]]\nname = "skyhook"\n']
     for c in (6000.0, 9000.0):
         cases.append(
-            f'[[cases]]\nname = "fmu"\ncontroller = {{ type = "fmu", path = "sky.fmu", inputs = {{ dz_s = "dz_s" }}, '
-            f'output = "force", parameters = {{ c_sky = {c} }} }}\n'
+            f'[[cases]]\nname = "fmu_{c:g}"\n{fmu}"controller.path" = "sky.fmu"\n'
+            f'"controller.parameters" = {{ c_sky = {c} }}\n'
         )
     if segfault:
         cases.append(
-            '[[cases]]\nname = "segfault"\ncontroller = { type = "fmu", path = "faulty.fmu", '
-            'inputs = { dz_s = "dz_s" }, output = "force", parameters = { mode = 1.0 } }\n'
+            f'[[cases]]\nname = "segfault"\n{fmu}"controller.path" = "faulty.fmu"\n'
+            '"controller.parameters" = { mode = 1.0 }\n'
         )
     path = folder / "sweep.toml"
-    path.write_text('[base]\nsim = { duration = 0.3 }\nroad = { type = "bump", start = 0.1 }\n\n' + "\n".join(cases))
+    path.write_text('base = "base.toml"\n\n' + "\n".join(cases))
     return path
 
 
@@ -378,12 +383,12 @@ def _rows(out: Path) -> list[dict]:
 
 
 def _check_fmu_batch(out: Path):
-    rows = {(r["name"], r.get("controller.c_sky")): r for r in _rows(out)}
-    sky, fmu = rows[("skyhook", 6000.0)], rows[("fmu", 6000.0)]
-    assert sky["status"] == fmu["status"] == rows[("fmu", 9000.0)]["status"] == "ok"
+    rows = {r["name"]: r for r in _rows(out)}
+    sky, fmu, stiff = rows["skyhook"], rows["fmu_6000"], rows["fmu_9000"]
+    assert sky["status"] == fmu["status"] == stiff["status"] == "ok"
     for m in ("ddzs_wk_rms_mps2", "u_peak_N", "travel_rms_m"):
         assert fmu[m] == pytest.approx(sky[m], rel=1e-9, abs=1e-12)
-    assert rows[("fmu", 9000.0)]["u_peak_N"] > fmu["u_peak_N"]  # the parameter reached the FMU
+    assert stiff["u_peak_N"] > fmu["u_peak_N"]  # the parameter reached the FMU
 
 
 def test_a_batch_of_fmu_cases_on_the_local_pool_and_its_report(fmus, tmp_path):

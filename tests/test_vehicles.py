@@ -319,8 +319,9 @@ SLOW = {"mpc", "hinf"}
 
 
 @pytest.mark.parametrize(
-    "ctrl", [pytest.param(c, marks=pytest.mark.slow) if c in SLOW else c for c in CONTROLLER_TYPES]
-)
+    "ctrl",
+    [pytest.param(c, marks=pytest.mark.slow) if c in SLOW else c for c in CONTROLLER_TYPES if c != "fmu"],
+)  # an FMU needs its file: tests/test_fmu.py runs one per corner
 def test_every_builtin_controller_runs_per_corner_on_the_full_car(ctrl):
     cfg = _scenario("full_car", controller=ctrl, duration=0.3)
     traj = simulate(cfg)

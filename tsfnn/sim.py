@@ -64,6 +64,7 @@ import numpy as np
 from .config import ExperimentConfig
 from .controllers import build_controller, instance_config
 from .controllers.base import RUN_PERIODS, PerCorner
+from .controllers.contract import ContractError, check_declared, force, signal_values
 from .diagnostics import diagnose
 from .plant import COEFFICIENTS
 from .road import make_road
@@ -90,6 +91,8 @@ def _raised(err: Exception, t: float, x, names) -> Divergence:
     frame = traceback.extract_tb(err.__traceback__)[-1]
     reason = f"the controller raised {type(err).__name__}: {err}".replace("\n", " ")
     hint = f"raised at {frame.filename}:{frame.lineno} in {frame.name}"
+    if isinstance(err, ContractError):  # a refused return: where the user's method is, not the check
+        reason, hint = f"the controller broke its contract: {err}", f"see {err.hint}" if err.hint else None
     return Divergence(t, tuple(float(v) for v in x), reason, hint=hint, state_names=names)
 
 
@@ -173,7 +176,10 @@ class Simulation:
                     controller = module.build_vehicle(config.controller, plant, sim_cfg.control_period)
                 elif self.vehicle:  # each corner's quarter-car controller on its corner
                     controller = PerCorner(
-                        lambda p, T: build_controller(config.controller, p, T), plant, sim_cfg.control_period
+                        lambda p, T: build_controller(config.controller, p, T),
+                        plant,
+                        sim_cfg.control_period,
+                        type_name=config.controller.TYPE,
                     )
                 else:
                     controller = build_controller(config.controller, plant_cfg, sim_cfg.control_period)
@@ -182,6 +188,7 @@ class Simulation:
         else:
             self.ran = dataclasses.replace(config, controller=instance_config(controller))
         self.controller = controller
+        check_declared(controller, self.ran.controller.TYPE)  # signals() and signal_names come together
         reset = getattr(controller, "reset", None)
         if reset is not None:
             reset()
@@ -428,14 +435,6 @@ def simulate(
     return sim.trajectory()
 
 
-def _forces(u_cmd, n_act: int) -> np.ndarray:
-    """A controller's forces for ``n_act`` actuators as a float array (ValueError if there are not that many)."""
-    u = np.asarray(u_cmd, dtype=float)
-    if u.shape != (n_act,):
-        raise ValueError(f"compute returned forces of shape {u.shape}, the plant has {n_act} actuators")
-    return u
-
-
 def _vehicle_hint(plant, config) -> str:
     """One line for a vehicle's divergence: its stiffest mode (the linear model in force) against RK4's limit."""
     from .diagnostics import STABILITY_LIMITS
@@ -505,6 +504,7 @@ class _PythonChunks:
         self.ideal = ideal
         self.compute = sim.controller.compute
         self.signals = getattr(sim.controller, "signals", None) if sim.signal_names else None
+        self.type_name = sim.ran.controller.TYPE  # for the contract's refusals (tsfnn.controllers.contract)
         n_act = len(plant.input_names)
         self.u_prev = self.u_cmd = self.u = 0.0 if n_act == 1 else np.zeros(n_act)
         self.x = np.empty(len(plant.state_adr))
@@ -604,6 +604,7 @@ class _PythonChunks:
         nlim = -lim
         badqacc = self.badqacc
         step, compute, signals = mujoco.mj_step, self.compute, self.signals
+        controller, type_name, n_sig = sim.controller, self.type_name, len(sim.signal_names)
         x = self.x
         u_prev, u_cmd, u = self.u_prev, self.u_cmd, self.u
         ideal, rate, slew, slewed, sensing = self.ideal, self.rate, self.slew, self.slewed, self.sensing
@@ -636,8 +637,9 @@ class _PythonChunks:
                 set_x(x, 0, *xs)
                 obs = samples[seen[k]] if sensing else x
                 try:
-                    u_cmd = compute(tl[k - k0], obs, u_prev)
-                    u_cmd = float(u_cmd) if single else _forces(u_cmd, n_act)
+                    u_cmd = force(compute(tl[k - k0], obs, u_prev), n_act, controller, type_name)
+                    if signals is not None:
+                        sig = signal_values(signals, n_sig, controller, type_name)
                 except Exception as err:  # noqa: BLE001 - the run stops as at a divergence; the rows so far are kept
                     divergence = _raised(err, float(t[k]), xs, names)
                     break
@@ -659,7 +661,7 @@ class _PythonChunks:
                 u_cmds.append(u_cmd)
                 us.append(u)
                 if signals is not None:
-                    sig_log[held] = signals()
+                    sig_log[held] = sig
                 if sensing:
                     meas[held] = obs
                 if badqacc.number:

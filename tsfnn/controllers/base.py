@@ -50,6 +50,8 @@ from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
+from .contract import force, signal_values
+
 __all__ = ["Controller", "PerCorner", "RoadAhead", "RUN_PERIODS"]
 
 #: The length, in control periods, of the run whose controller is being built (see the module docstring).
@@ -132,7 +134,10 @@ class PerCorner(Controller):
     ``signal_names`` are each corner's, suffixed ``_<corner>`` (none for the quarter car's corner ``""``).
     """
 
-    def __init__(self, build: Callable[[object, float], Controller], vehicle, control_period: float):
+    def __init__(
+        self, build: Callable[[object, float], Controller], vehicle, control_period: float, type_name: str | None = None
+    ):
+        self.type_name = type_name  # the [controller] type, named when a corner's return is refused
         self.corners = tuple(vehicle.corner_names)
         self.corner_states = vehicle.corner_states
         self.controllers = tuple(build(p, control_period) for p in vehicle.corner_plants())
@@ -178,9 +183,10 @@ class PerCorner(Controller):
         xs = self.corner_states(x)  # (n_corners, 4); its rows are the corners' x
         computes = self._computes
         if len(computes) == 1:  # one actuator: a float, as the controller's own
-            return computes[0](t, xs[0], u_prev)
+            return force(computes[0](t, xs[0], u_prev), 1, self.controllers[0], self.type_name)
         up = np.asarray(u_prev, dtype=float).tolist() if np.ndim(u_prev) else [float(u_prev)] * len(computes)
-        return np.array([f(t, xc, uc) for f, xc, uc in zip(computes, xs, up)])
+        cs, name = self.controllers, self.type_name
+        return np.array([force(f(t, xc, uc), 1, c, name) for f, c, xc, uc in zip(computes, cs, xs, up)])
 
     def compiled_kernel(self):
         """The corners' compiled kernels (``tsfnn._numba``) when every corner's ``compute`` is one, all of one kind:
@@ -194,5 +200,5 @@ class PerCorner(Controller):
     def signals(self) -> np.ndarray:
         parts = self._live_signals
         if parts is None:
-            parts = [np.asarray(c.signals(), dtype=float) for c, n in zip(self.controllers, self._sizes) if n]
+            parts = [signal_values(c.signals, n, c, self.type_name) for c, n in zip(self.controllers, self._sizes) if n]
         return np.concatenate(parts) if parts else np.zeros(0)

@@ -371,6 +371,8 @@ class FMUController(Controller):
         self._out_vr = [v[n].valueReference for n in (config.output, *self.signal_names)]
         self._parameters = [(v[n], value) for n, value in _table(config.parameters, "parameters").items()]
         self._last = np.zeros(len(self.signal_names))
+        if self.signal_names:  # signals() only with outputs to name (the controller contract)
+            self.signals = self._signals
         cls = FMU2Slave if self._version == 2 else FMU3Slave
         try:
             self._fmu = cls(
@@ -431,7 +433,8 @@ class FMUController(Controller):
         self._last = out[1:]
         return u
 
-    def signals(self) -> np.ndarray:
+    def _signals(self) -> np.ndarray:
+        """The FMU's other outputs after the last doStep (``signal_names``)."""
         return np.array(self._last, dtype=float)
 
     def close(self) -> None:

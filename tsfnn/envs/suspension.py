@@ -63,6 +63,7 @@ import numpy as np
 
 from ..api import load_experiment
 from ..config import ConfigError, ExperimentConfig
+from ..controllers.contract import action as action_of
 from ..numba_switch import NUMBA
 from ..sim import Simulation
 
@@ -196,7 +197,7 @@ class SuspensionEnv(gym.Env):
         sim = self._sim
         if sim is None:
             raise RuntimeError("call reset() before step()")
-        self._held[0] = float(action[0]) * self._u_max
+        self._held[0] = action_of(action, (1,))[0] * self._u_max  # finite real numbers only (the contract)
         k0 = sim.k
         k1 = sim.run_chunk(k0, k0 + self._every)
         comfort, travel, tire, u = self._terms(k0, k1)
