@@ -18,7 +18,7 @@ from tsfnn.cli import main as cli
 from tsfnn.config import ConfigError, experiment_from_mapping, to_mapping
 from tsfnn.controllers import build_controller
 from tsfnn.controllers.fmu import files_package, shipped_path
-from tsfnn.controllers.fmu_build import Variable, build_fmu
+from tsfnn.controllers.fmu_build import NoCompiler, Variable, build_fmu
 from tsfnn.controllers.lqr import Config as LQRConfig
 from tsfnn.controllers.lqr import design as lqr_design
 from tsfnn.sim import simulate
@@ -54,11 +54,16 @@ def _faulty_variables(mode: float = 0.0):
 
 @pytest.fixture(scope="session")
 def fmus(tmp_path_factory):
-    """Every FMU of these tests, built once: name -> path."""
+    """Every FMU of these tests, built once: name -> path. Without a C compiler (a machine with only Python) the
+    tests that need them skip, saying why."""
     d = tmp_path_factory.mktemp("fmus")
     out = {}
+    try:
+        out["skyhook2"] = build_fmu(d / "skyhook2.fmu", LAWS / "skyhook.c", _skyhook_variables(), fmi_version=2)
+    except NoCompiler as err:
+        pytest.skip(str(err))
+    out["skyhook3"] = build_fmu(d / "skyhook3.fmu", LAWS / "skyhook.c", _skyhook_variables(), fmi_version=3)
     for v in (2, 3):
-        out[f"skyhook{v}"] = build_fmu(d / f"skyhook{v}.fmu", LAWS / "skyhook.c", _skyhook_variables(), fmi_version=v)
         out[f"lqr{v}"] = build_fmu(d / f"lqr{v}.fmu", LAWS / "state_space.c", _state_space_variables(0), fmi_version=v)
         out[f"ss{v}"] = build_fmu(
             d / f"ss{v}.fmu", LAWS / "state_space.c", _state_space_variables(2), fmi_version=v, states=2

@@ -2,8 +2,9 @@
 
 What the tests, the FMU example (examples/fmu/) and anyone trying ``[controller] type = "fmu"`` without a
 modelling tool use: the law is C, the FMI around it is written here, once. The FMU holds ``modelDescription.xml``
-and ``binaries/<platform>/<model>.so`` (``linux64`` for FMI 2.0, ``x86_64-linux`` for FMI 3.0), compiled against
-the FMI headers that fmpy ships (``fmpy/c-code``).
+and ``binaries/<platform>/<model>.<so|dylib|dll>`` (``linux64`` for FMI 2.0, ``x86_64-linux`` for FMI 3.0 on
+Linux), compiled against the FMI headers that fmpy ships (``fmpy/c-code``). It needs a C compiler on ``PATH``
+(``cc`` by default: gcc or clang); without one :func:`build_fmu` says so (:class:`NoCompiler`).
 
 The law file defines two functions and may read and write every variable by name through ``V(name)`` (a double):
 
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+import shutil
 import subprocess
 import tempfile
 import uuid
@@ -33,7 +35,12 @@ from pathlib import Path
 from typing import Iterable, Literal
 from xml.sax.saxutils import quoteattr
 
-__all__ = ["Variable", "build_fmu", "fmi_headers", "binary_folder"]
+__all__ = ["Variable", "NoCompiler", "build_fmu", "fmi_headers", "binary_folder"]
+
+
+class NoCompiler(RuntimeError):
+    """There is no C compiler of that name on ``PATH`` (the tests that build FMUs skip on it)."""
+
 
 Causality = Literal["input", "output", "parameter", "local"]
 
@@ -334,9 +341,14 @@ def build_fmu(
 
     ``variables``: the FMU's variables after ``time`` (value reference 0), value references 1, 2, ... in this
     order; ``states``: the number of doubles ``m->s`` the law keeps. ``model_name``: the model identifier (a C
-    identifier; default the name of ``out`` without its suffix). Returns ``out``. Raises ``RuntimeError`` with the
-    compiler's message when the law does not compile.
+    identifier; default the name of ``out`` without its suffix). ``compiler``: the C compiler's command (gcc,
+    clang). Returns ``out``. Raises :class:`NoCompiler` when ``compiler`` is not on ``PATH``, ``RuntimeError`` with
+    the compiler's message when the law does not compile.
     """
+    import fmpy
+
+    if shutil.which(compiler) is None:
+        raise NoCompiler(f"no C compiler {compiler!r} on PATH: building an FMU from C needs one (gcc or clang)")
     if fmi_version not in (2, 3):
         raise ValueError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
     out, law = Path(out), Path(law)
@@ -368,7 +380,7 @@ def build_fmu(
         binaries = tmp / "binaries" / binary_folder(fmi_version)
         binaries.mkdir(parents=True)
         cmd = [compiler, "-shared", "-fPIC", "-O2", "-std=gnu99", "-I", str(headers), "-o"]
-        cmd += [str(binaries / f"{model}.so"), str(tmp / f"{model}.c"), "-lm"]
+        cmd += [str(binaries / f"{model}{fmpy.sharedLibraryExtension}"), str(tmp / f"{model}.c"), "-lm"]
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode != 0:
             raise RuntimeError(f"{compiler} could not compile {law}: {done.stderr.strip()}")
