@@ -343,7 +343,7 @@ def main(argv=None) -> int:
     cases = []
     for faults in ("faults=[]", "faults=[{time=0.0, K_a_factor=50.0, K_t_factor=50.0}]"):
         for name in CONTROLLER_TYPES:
-            if name == "constant":
+            if name in ("constant", "fmu"):  # an FMU needs its file
                 continue
             sets = [
                 f"sim.duration={args.duration}",
