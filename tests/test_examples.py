@@ -1,12 +1,14 @@
 """The examples run as their READMEs say, and give the output they show (issue 13)."""
 
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 GROUNDHOOK = ROOT / "examples" / "groundhook"
@@ -92,3 +94,52 @@ def test_the_table_scripts_refuse_a_folder_that_is_not_their_batch_in_one_line(t
             )
             lines = r.stderr.strip().splitlines()
             assert r.returncode == 2 and len(lines) == 1 and words in lines[0], (script, args, r.stderr)
+
+
+FMU = ROOT / "examples" / "fmu"
+
+
+def fmu_summary(results: Path) -> str:
+    """The expected-output table of examples/fmu/README.md, from a batch's results.parquet."""
+    rows = pq.read_table(results).to_pylist()
+    lines = [
+        "| controller | class | c_sky (N s/m) | Wk RMS (m/s^2) | travel RMS (mm) | peak abs(u) (N) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, key in (("fmu", "controller.parameters.c_sky"), ("skyhook", "controller.c_sky")):
+        for cls in ("B", "C"):
+            for c in (4000.0, 8000.0):
+                (r,) = [r for r in rows if r["name"] == name and r["road.road_class"] == cls and r[key] == c]
+                assert r["status"] == "ok", r["error"]
+                lines.append(
+                    f"| {name} | {cls} | {c:g} | {r['ddzs_wk_rms_mps2']:.3g} | {r['travel_rms_m'] * 1e3:.3g} | "
+                    f"{r['u_peak_N']:.3g} |"
+                )
+    return "\n".join(lines)
+
+
+def test_the_fmu_example_builds_runs_and_its_sweep_gives_the_readme_table(tmp_path):
+    """As examples/fmu/README.md says, in a copy of the folder: build the FMU, run the experiment, the sweep and
+    its report; the FMU's metrics are the built-in skyhook's."""
+    pytest.importorskip("fmpy")
+    if shutil.which("cc") is None:
+        pytest.skip("no C compiler 'cc' on PATH: the example builds its FMU from C")
+    folder = tmp_path / "fmu"
+    shutil.copytree(FMU, folder, ignore=shutil.ignore_patterns("*.fmu", "__pycache__"))
+    r = subprocess.run([sys.executable, folder / "build.py"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and (folder / "skyhook.fmu").is_file(), r.stderr
+    _cli("run", folder / "skyhook_fmu.toml", "--out", tmp_path / "run", "--no-record", "--no-figures", "--quiet")
+    assert pq.read_table(tmp_path / "run" / "signals.parquet").column_names == ["t", "body_speed"]
+    out = tmp_path / "sweep"
+    _cli("batch", folder / "sweep.toml", "--out", out, "--workers", "2", "--quiet")
+    _cli("report", out)
+    rows = pq.read_table(out / "results.parquet").to_pylist()
+    metrics = [k for k, v in rows[0].items() if k.endswith(("_m", "_N", "_mps2", "_ratio")) and v is not None]
+    for r in (r for r in rows if r["name"] == "fmu"):
+        (twin,) = [s for s in rows if s["name"] == "skyhook" and s["road.road_class"] == r["road.road_class"]
+                   and s["controller.c_sky"] == r["controller.parameters.c_sky"]]  # fmt: skip
+        for m in metrics:
+            assert r[m] == pytest.approx(twin[m], rel=1e-9, abs=1e-12), m
+    readme = (FMU / "README.md").read_text()
+    expected = re.search(r"<!-- expected:.*?-->\n(.*?)\n<!-- end expected -->", readme, re.S).group(1)
+    assert fmu_summary(out / "results.parquet") == expected
