@@ -638,8 +638,6 @@ class _PythonChunks:
                 obs = samples[seen[k]] if sensing else x
                 try:
                     u_cmd = force(compute(tl[k - k0], obs, u_prev), n_act, controller, type_name)
-                    if signals is not None:
-                        sig = signal_values(signals, n_sig, controller, type_name)
                 except Exception as err:  # noqa: BLE001 - the run stops as at a divergence; the rows so far are kept
                     divergence = _raised(err, float(t[k]), xs, names)
                     break
@@ -653,6 +651,12 @@ class _PythonChunks:
                 if nan:  # NaN command
                     divergence = Divergence(float(t[k]), xs, _NAN_COMMAND, state_names=names)
                     break
+                if signals is not None:  # after the NaN command, which is the loop's own message as compiled
+                    try:
+                        sig = signal_values(signals, n_sig, controller, type_name)
+                    except Exception as err:  # noqa: BLE001 - as a raising compute
+                        divergence = _raised(err, float(t[k]), xs, names)
+                        break
                 if not rate:
                     ctrl[act] = u
                 u_prev = u
