@@ -48,6 +48,18 @@ def _state_space_variables(n: int):
     return out + [Variable("force", "output", 0.0, "N")]
 
 
+def _vehicle_variables():
+    return [
+        Variable("v_front", "input", 0.0, "m/s"),
+        Variable("v_rear", "input", 0.0, "m/s"),
+        Variable("pitch_rate", "input", 0.0, "rad/s"),
+        Variable("c_sky", "parameter", 10000.0, "N.s/m"),
+        Variable("force_front", "output", 0.0, "N"),
+        Variable("force_rear", "output", 0.0, "N"),
+        Variable("pitch_rate_seen", "output", 0.0, "rad/s"),
+    ]
+
+
 def _faulty_variables(mode: float = 0.0):
     return [Variable("dz_s", "input"), Variable("mode", "parameter", mode), Variable("force", "output", unit="N")]
 
@@ -68,6 +80,7 @@ def fmus(tmp_path_factory):
         out[f"ss{v}"] = build_fmu(
             d / f"ss{v}.fmu", LAWS / "state_space.c", _state_space_variables(2), fmi_version=v, states=2
         )
+    out["vehicle"] = build_fmu(d / "vehicle.fmu", LAWS / "vehicle_skyhook.c", _vehicle_variables())
     out["faulty"] = build_fmu(d / "faulty.fmu", LAWS / "faulty.c", _faulty_variables())
     out["refuses"] = build_fmu(d / "refuses.fmu", LAWS / "faulty.c", _faulty_variables(4.0), model_name="faulty")
     out["not_a_zip"] = d / "not_a_zip.fmu"
@@ -192,6 +205,61 @@ def test_the_per_corner_skyhook_fmu_on_a_half_car_is_the_built_in_one(fmus):
     for c in ("f", "r"):
         np.testing.assert_allclose(traj[f"u_cmd_{c}"], ref[f"u_cmd_{c}"], rtol=0, atol=1e-9)
     assert set(traj.signals) == {"body_speed_f", "body_speed_r"}
+
+
+HALF_CAR = {"sim": {"duration": 0.5, "initial_state": [0.01, 0.02] + [0.0] * 6}, "vehicle": {"type": "half_car"}}
+
+
+def _vehicle_fmu(path, **extra):
+    return dict(type="fmu", design="vehicle", path=str(path), output={"f": "force_front", "r": "force_rear"},
+                inputs={"v_front": "dz_s_f", "v_rear": "dz_s_r", "pitch_rate": "dtheta"}, **extra)  # fmt: skip
+
+
+def test_one_fmu_on_the_whole_half_car_is_the_built_in_skyhook_of_each_corner(fmus):
+    """design = "vehicle": one instance, the corners' body speeds and the chassis pitch rate in, one force per
+    corner out; the built-in skyhook on each corner gives the same forces."""
+    ref = simulate(experiment_from_mapping({**HALF_CAR, "controller": {"type": "skyhook", "c_sky": 10000.0}}))
+    config = experiment_from_mapping({**HALF_CAR, "controller": _vehicle_fmu(fmus["vehicle"])})
+    assert to_mapping(config)["controller"]["design"] == "vehicle"
+    assert experiment_from_mapping(to_mapping(config)) == config
+    traj = simulate(config)
+    assert ref.divergence is None and traj.divergence is None
+    for c in ("f", "r"):
+        np.testing.assert_allclose(traj[f"u_cmd_{c}"], ref[f"u_cmd_{c}"], rtol=0, atol=1e-9)
+        assert np.max(np.abs(ref[f"u_cmd_{c}"])) > 50.0
+    assert set(traj.signals) == {"pitch_rate_seen"}  # one instance: no corner suffix
+    np.testing.assert_array_equal(traj.signals["pitch_rate_seen"][::2], traj["dtheta"][::2])
+    assert np.max(np.abs(traj["dtheta"])) > 1e-3  # a pitch rate that moves
+
+
+@pytest.mark.parametrize(
+    "change, key, words",
+    [
+        ({"inputs": {"v_front": "dz_s_fl"}}, "controller.inputs.v_front", "must be one of t, z, theta, z_u_f"),
+        ({"output": {"f": "force_front"}}, "controller.output", "one FMU output for each corner of the half_car"),
+        ({"output": "force_front"}, "controller.output", "a table {corner = FMU output}"),
+        ({"output": {"f": "force_front", "r": "pitch"}}, "controller.output.r", "no variable 'pitch'"),
+    ],
+)
+def test_a_whole_vehicle_fmu_with_a_bad_table_is_one_config_error(fmus, change, key, words):
+    mapping = {**HALF_CAR, "controller": {**_vehicle_fmu(fmus["vehicle"]), **change}}
+    with pytest.raises(ConfigError, match=re.escape(words)) as err:
+        simulate(experiment_from_mapping(mapping))
+    assert str(err.value).startswith(f"{key}: "), err.value
+
+
+def test_a_batch_checks_a_whole_vehicle_fmu_on_its_vehicle_before_it_starts(fmus):
+    from tsfnn.controllers import check_buildable
+
+    check_buildable([experiment_from_mapping({**HALF_CAR, "controller": _vehicle_fmu(fmus["vehicle"])})])
+    bad = {**HALF_CAR, "controller": {**_vehicle_fmu(fmus["vehicle"]), "output": {"f": "force_front"}}}
+    with pytest.raises(ConfigError, match="controller.output: must name one FMU output for each corner"):
+        check_buildable([experiment_from_mapping(bad)])
+
+
+def test_design_vehicle_on_the_quarter_car_is_refused(fmus):
+    with pytest.raises(ConfigError, match="controller.design: 'vehicle' needs a \\[vehicle\\] half_car"):
+        simulate(experiment_from_mapping(_paper(0.1, **_vehicle_fmu(fmus["vehicle"]))))
 
 
 REFERENCE_FMUS = os.environ.get("TSFNN_REFERENCE_FMUS")  # a folder of the Modelica Association's built Reference FMUs

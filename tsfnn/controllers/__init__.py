@@ -424,7 +424,14 @@ def check_buildable(configs: Iterable[Any]) -> None:
         c = config.controller
         if getattr(c, "_instance", None) is not None or (_spec_of(c).builtin and not getattr(c, "BUILD_CHECK", False)):
             continue
-        key = (repr(to_mapping(c)), config.plant, config.sim.control_period)
+        whole = getattr(c, "design", "corner") == "vehicle" and config.vehicle.type != "quarter_car"
+        key = (repr(to_mapping(c)), config.plant, config.vehicle if whole else None, config.sim.control_period)
         if key not in seen:
             seen.add(key)
-            build_controller(c, config.plant, config.sim.control_period)
+            if whole:  # designed on the whole vehicle: its module's build_vehicle, as the run builds it
+                from ..vehicles import make_plant
+
+                module = sys.modules[type(c).__module__]
+                module.build_vehicle(c, make_plant(config), config.sim.control_period)
+            else:
+                build_controller(c, config.plant, config.sim.control_period)

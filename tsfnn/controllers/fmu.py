@@ -23,6 +23,24 @@ at start time 0, the ``parameters`` set before) when the controller is built, on
 environment's episode each build their own); ``reset()`` resets and initialises it again when it has stepped.
 On a half or full car each corner runs its own instance (tsfnn.controllers.base.PerCorner).
 
+**The whole vehicle** (``design = "vehicle"`` on a half or full car): one instance sees the whole car. ``inputs``
+may then name ``t``, the vehicle's state columns (``z``, ``theta``, ``phi`` on the full car, ``z_u_<corner>`` and
+their rates ``dz``, ``dtheta``, ``dphi``, ``dz_u_<corner>``: m, rad, m/s, rad/s), each corner's body point
+``z_s_<corner>``, ``dz_s_<corner>`` (m, m/s) and ``u_prev_<corner>`` (N) (:func:`vehicle_inputs`); ``output`` is a
+table, one FMU output per corner (``output = { f = "force_front", r = "force_rear" }``, every corner named).
+
+.. code-block:: toml
+
+    [vehicle]
+    type = "half_car"
+
+    [controller]
+    type = "fmu"
+    design = "vehicle"
+    path = "vehicle_law.fmu"
+    inputs = { v_front = "dz_s_f", v_rear = "dz_s_r", pitch_rate = "dtheta" }
+    output = { f = "force_front", r = "force_rear" }
+
 **Signals.** Every other Float64 (FMI 2.0: Real) output of the FMU is a signal of the run, named as in the model
 description, with its unit (signals.parquet's column metadata, the recording's label).
 
@@ -40,6 +58,7 @@ on a Ray cluster ships it to the workers with the job (:func:`files_package`, :f
 from __future__ import annotations
 
 import atexit
+import dataclasses
 import functools
 import hashlib
 import importlib.util
@@ -51,14 +70,24 @@ import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
 from ..configtools import ConfigError
 from .base import Controller
 
-__all__ = ["Config", "FMUController", "FMUError", "QUARTER_INPUTS", "build", "describe", "files_package"]
+__all__ = [
+    "Config",
+    "FMUController",
+    "FMUError",
+    "QUARTER_INPUTS",
+    "build",
+    "build_vehicle",
+    "describe",
+    "files_package",
+    "vehicle_inputs",
+]
 
 #: What an FMU input may be given on the quarter car (and on a corner of a vehicle): t, the state, u_prev.
 QUARTER_INPUTS = ("t", "z_s", "dz_s", "z_u", "dz_u", "u_prev")
@@ -242,8 +271,17 @@ class Config:
     BUILD_CHECK: ClassVar[bool] = True
     path: str = ""  # the .fmu file; relative to the experiment file, absolute once read
     inputs: Any = None  # {fmu input variable = tsfnn name}
-    output: str = ""  # the FMU output variable that is the force, N
+    output: Any = ""  # the FMU output variable that is the force, N; {corner = variable} for design = "vehicle"
     parameters: Any = None  # {fmu parameter = start value}
+    design: Literal["corner", "vehicle"] = "corner"  # a half or full car: one FMU per corner, or one on the whole car
+
+    def resolved_keys(self) -> tuple[str, ...]:
+        """Every key; ``design`` only when it is "vehicle" (a per-corner or quarter-car FMU reads as before)."""
+        return ("path", "inputs", "output", "parameters") + (("design",) if self.design != "corner" else ())
+
+    def force_outputs(self) -> tuple[str, ...]:
+        """The FMU outputs that are forces: ``output``, or the values of its per-corner table."""
+        return tuple(self.output.values()) if isinstance(self.output, dict) else (self.output,)
 
     @classmethod
     def resolve_paths(cls, data: dict[str, Any], base_dirs: tuple[Path, ...], prefix: str) -> dict[str, Any]:
@@ -274,15 +312,27 @@ class Config:
             var = v[name]
             if var.causality != "input" or var.type not in _FLOAT_TYPES or var.shape:
                 raise ConfigError(key, f"{_name(desc)}'s {name!r} is a {_kind(var)}, not a Float64 input")
-            if source not in QUARTER_INPUTS:
+            if self.design == "vehicle":  # the vehicle's names: checked when it is built (build_vehicle)
+                if not isinstance(source, str):
+                    raise ConfigError(key, f"must name what tsfnn gives it (a string), got {source!r}")
+            elif source not in QUARTER_INPUTS:
                 raise ConfigError(key, f"must be one of {', '.join(QUARTER_INPUTS)}, got {source!r}")
-        if not isinstance(self.output, str) or not self.output:
-            raise ConfigError("output", f"must name the FMU output that is the force; its outputs: {_outputs(desc)}")
-        if self.output not in v:
-            raise ConfigError("output", f"{_name(desc)} has no variable {self.output!r}; its outputs: {_outputs(desc)}")
-        var = v[self.output]
-        if var.causality != "output" or var.type not in _FLOAT_TYPES or var.shape:
-            raise ConfigError("output", f"{_name(desc)}'s {self.output!r} is a {_kind(var)}, not a Float64 output")
+        if self.design == "vehicle":
+            if not isinstance(self.output, dict) or not self.output:
+                raise ConfigError(
+                    "output", f"with design = 'vehicle': a table {{corner = FMU output}}, got {self.output!r}"
+                )
+            outputs = [(f"output.{c}", name) for c, name in self.output.items()]
+        else:
+            outputs = [("output", self.output)]
+        for key, name in outputs:
+            if not isinstance(name, str) or not name:
+                raise ConfigError(key, f"must name the FMU output that is the force; its outputs: {_outputs(desc)}")
+            if name not in v:
+                raise ConfigError(key, f"{_name(desc)} has no variable {name!r}; its outputs: {_outputs(desc)}")
+            var = v[name]
+            if var.causality != "output" or var.type not in _FLOAT_TYPES or var.shape:
+                raise ConfigError(key, f"{_name(desc)}'s {name!r} is a {_kind(var)}, not a Float64 output")
         for name, value in _table(self.parameters, "parameters").items():
             key = f"parameters.{name}"
             if name not in v:
@@ -306,7 +356,8 @@ class Config:
     def signal_units(self) -> dict[str, str]:
         """The unit of each signal (the FMU's other Float64 outputs), as its model description gives it."""
         desc = describe(self.path)
-        return {n: _unit(desc.variables[n]) for n in desc.float_outputs() if n != self.output}
+        forces = self.force_outputs()
+        return {n: _unit(desc.variables[n]) for n in desc.float_outputs() if n not in forces}
 
 
 def _check_value(value: Any, fmi_type: str, key: str) -> None:
@@ -352,7 +403,8 @@ _INSTANCES = itertools.count()
 class FMUController(Controller):
     """The FMU's law, one ``doStep`` per control period (module docstring)."""
 
-    def __init__(self, config: Config, control_period: float):
+    def __init__(self, config: Config, control_period: float, sources: tuple[str, ...] = QUARTER_INPUTS):
+        """``sources``: the names an input may take, in the order of the values ``compute`` gathers."""
         from fmpy.fmi2 import FMU2Slave
         from fmpy.fmi3 import FMU3Slave
 
@@ -365,10 +417,12 @@ class FMUController(Controller):
         v = desc.variables
         inputs = _table(config.inputs, "inputs")
         self._in_vr = [v[n].valueReference for n in inputs]
-        self._in_src = [QUARTER_INPUTS.index(s) for s in inputs.values()]  # into (t, z_s, dz_s, z_u, dz_u, u_prev)
-        self.output = config.output
-        self.signal_names = tuple(n for n in desc.float_outputs() if n != config.output)
-        self._out_vr = [v[n].valueReference for n in (config.output, *self.signal_names)]
+        self._in_src = [sources.index(s) for s in inputs.values()]  # into (t, z_s, dz_s, z_u, dz_u, u_prev)
+        self.forces = forces = config.force_outputs()
+        self.output = forces[0]
+        self.signal_names = tuple(n for n in desc.float_outputs() if n not in forces)
+        self._n_forces = len(forces)
+        self._out_vr = [v[n].valueReference for n in (*forces, *self.signal_names)]
         self._parameters = [(v[n], value) for n, value in _table(config.parameters, "parameters").items()]
         self._last = np.zeros(len(self.signal_names))
         if self.signal_names:  # signals() only with outputs to name (the controller contract)
@@ -418,7 +472,11 @@ class FMUController(Controller):
             self._initialise()
 
     def compute(self, t: float, x: np.ndarray, u_prev: float) -> float:
-        src = (t, *x.tolist(), u_prev)
+        u = self._do_step(t, (t, *x.tolist(), u_prev))
+        return u[0]
+
+    def _do_step(self, t: float, src) -> list[float]:
+        """Set the inputs from ``src`` (the values of ``sources``), one doStep from t, the forces (checked finite)."""
         self._stepped = True
         try:
             if self._in_vr:
@@ -427,11 +485,12 @@ class FMUController(Controller):
             out = self._get(self._out_vr)
         except Exception as err:  # noqa: BLE001 - an FMI call's error status
             raise FMUError(f"{_name(self.desc)}: {err} (at t = {t:.6g} s)") from None
-        u = out[0]
-        if not math.isfinite(u):
-            raise FMUError(f"{_name(self.desc)}: its output {self.output!r} is {u} at t = {t:.6g} s")
-        self._last = out[1:]
-        return u
+        n = self._n_forces
+        for name, u in zip(self.forces, out[:n]):
+            if not math.isfinite(u):
+                raise FMUError(f"{_name(self.desc)}: its output {name!r} is {u} at t = {t:.6g} s")
+        self._last = out[n:]
+        return out[:n]
 
     def _signals(self) -> np.ndarray:
         """The FMU's other outputs after the last doStep (``signal_names``)."""
@@ -451,5 +510,51 @@ class FMUController(Controller):
         self.close()
 
 
+def vehicle_inputs(vehicle) -> tuple[str, ...]:
+    """What an FMU input may be given on the whole ``vehicle`` (``design = "vehicle"``), in the order
+    :class:`VehicleFMUController` gathers them: ``t``, the state columns, each corner's ``z_s_<c>``, ``dz_s_<c>``,
+    then ``u_prev_<c>``."""
+    corners = vehicle.corner_names
+    body = tuple(name for c in corners for name in (f"z_s_{c}", f"dz_s_{c}"))
+    return ("t", *vehicle.state_names, *body, *(f"u_prev_{c}" for c in corners))
+
+
+class VehicleFMUController(FMUController):
+    """One FMU on the whole half or full car (``design = "vehicle"``): one force per corner, ``corner_names`` order."""
+
+    def __init__(self, config: Config, vehicle, control_period: float):
+        corners = tuple(vehicle.corner_names)
+        sources = vehicle_inputs(vehicle)
+        for name, source in _table(config.inputs, "inputs").items():
+            if source not in sources:
+                raise ConfigError(
+                    f"controller.inputs.{name}",
+                    f"must be one of {', '.join(sources)} on the {vehicle.TYPE}, got {source!r}",
+                )
+        table = config.output
+        if set(table) != set(corners):
+            raise ConfigError(
+                "controller.output",
+                f"must name one FMU output for each corner of the {vehicle.TYPE} ({', '.join(corners)}), "
+                f"got {', '.join(table) or 'none'}",
+            )
+        config = dataclasses.replace(config, output={c: table[c] for c in corners})  # the corners' order
+        super().__init__(config, control_period, sources)
+        self._body = any(s.startswith(("z_s_", "dz_s_")) for s in _table(config.inputs, "inputs").values())
+        self._corner_states = vehicle.corner_states
+
+    def compute(self, t: float, x: np.ndarray, u_prev) -> np.ndarray:
+        body = self._corner_states(x)[:, :2].ravel().tolist() if self._body else [0.0] * (2 * self._n_forces)
+        up = np.asarray(u_prev, dtype=float).tolist() if np.ndim(u_prev) else [float(u_prev)] * self._n_forces
+        return np.array(self._do_step(t, (t, *x.tolist(), *body, *up)))
+
+
 def build(config: Config, plant, control_period: float) -> FMUController:
+    if config.design == "vehicle":
+        raise ConfigError("controller.design", "'vehicle' needs a [vehicle] half_car or full_car, not the quarter car")
     return FMUController(config, control_period)
+
+
+def build_vehicle(config: Config, vehicle, control_period: float) -> VehicleFMUController:
+    """One FMU on the whole half or full car (``design = "vehicle"``), given the plant itself."""
+    return VehicleFMUController(config, vehicle, control_period)
