@@ -262,10 +262,13 @@ def test_design_vehicle_on_the_quarter_car_is_refused(fmus):
         simulate(experiment_from_mapping(_paper(0.1, **_vehicle_fmu(fmus["vehicle"]))))
 
 
-REFERENCE_FMUS = os.environ.get("TSFNN_REFERENCE_FMUS")  # a folder of the Modelica Association's built Reference FMUs
+# a folder of the Modelica Association's Reference FMUs, built by tests/data/fmu/build_reference_fmus.py
+REFERENCE_FMUS = os.environ.get("TSFNN_REFERENCE_FMUS")
 
 
-@pytest.mark.skipif(not REFERENCE_FMUS, reason="TSFNN_REFERENCE_FMUS (built Reference FMUs) not set")
+@pytest.mark.skipif(
+    not REFERENCE_FMUS, reason="TSFNN_REFERENCE_FMUS not set (tests/data/fmu/build_reference_fmus.py builds them)"
+)
 @pytest.mark.parametrize("version", [2, 3])
 def test_the_reference_feedthrough_fmu_passes_its_input_through(version):
     """An FMU this project did not write: the Reference FMUs' Feedthrough, its output its input (here dz_s)."""
