@@ -250,11 +250,12 @@ def test_a_whole_vehicle_fmu_with_a_bad_table_is_one_config_error(fmus, change, 
 
 def test_a_batch_checks_a_whole_vehicle_fmu_on_its_vehicle_before_it_starts(fmus):
     from tsfnn.controllers import check_buildable
+    from tsfnn.vehicles import make_plant
 
-    check_buildable([experiment_from_mapping({**HALF_CAR, "controller": _vehicle_fmu(fmus["vehicle"])})])
+    check_buildable([experiment_from_mapping({**HALF_CAR, "controller": _vehicle_fmu(fmus["vehicle"])})], make_plant)
     bad = {**HALF_CAR, "controller": {**_vehicle_fmu(fmus["vehicle"]), "output": {"f": "force_front"}}}
     with pytest.raises(ConfigError, match="controller.output: must name one FMU output for each corner"):
-        check_buildable([experiment_from_mapping(bad)])
+        check_buildable([experiment_from_mapping(bad)], make_plant)
 
 
 def test_design_vehicle_on_the_quarter_car_is_refused(fmus):

@@ -63,8 +63,8 @@ import numpy as np
 
 from .config import ExperimentConfig
 from .controllers import build_controller, instance_config
-from .controllers.base import RUN_PERIODS, PerCorner
-from .controllers.contract import ContractError, check_declared, force, signal_values
+from .controllers.base import RUN_PERIODS, PerCorner, check_declared
+from .controllers.contract import ContractError, force, signal_values
 from .diagnostics import diagnose
 from .plant import COEFFICIENTS
 from .road import make_road

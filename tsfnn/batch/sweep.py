@@ -301,8 +301,9 @@ def sweep_from_mapping(data: dict[str, Any], base_dir: Path, *, path: Path | Non
                         override_keys.setdefault(k, None)
                     cases.append(Case(cid, cname, overrides, config, canonical, case_keep[ci]))
     from ..controllers import check_buildable
+    from ..vehicles import make_plant
 
-    check_buildable(c.config for c in cases)  # a controller from outside whose constructor raises: exit 2 now
+    check_buildable((c.config for c in cases), make_plant)  # a constructor from outside that raises: exit 2 now
     return Sweep(
         path=path,
         name=name,

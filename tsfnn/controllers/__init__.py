@@ -415,10 +415,12 @@ def signal_units(config) -> dict[str, str]:
     return dict(units()) if units is not None else {}
 
 
-def check_buildable(configs: Iterable[Any]) -> None:
+def check_buildable(configs: Iterable[Any], make_plant: Callable[[Any], Any]) -> None:
     """Build each distinct controller from outside tsfnn once (``configs``: experiments), so that a constructor
     that raises is a ConfigError before a batch starts; the built-ins are checked by their configs, except those
-    whose config says ``BUILD_CHECK`` (an FMU, which only its instantiation checks whole)."""
+    whose config says ``BUILD_CHECK`` (an FMU, which only its instantiation checks whole). ``make_plant(config)``
+    builds the vehicle a whole-vehicle design is built on (``tsfnn.vehicles.make_plant``, given by the caller so
+    that the controllers do not import the vehicles, which import the config, which imports the controllers)."""
     seen = set()
     for config in configs:
         c = config.controller
@@ -429,8 +431,6 @@ def check_buildable(configs: Iterable[Any]) -> None:
         if key not in seen:
             seen.add(key)
             if whole:  # designed on the whole vehicle: its module's build_vehicle, as the run builds it
-                from ..vehicles import make_plant
-
                 module = sys.modules[type(c).__module__]
                 module.build_vehicle(c, make_plant(config), config.sim.control_period)
             else:

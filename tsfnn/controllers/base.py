@@ -46,13 +46,14 @@ corner of a vehicle.
 from __future__ import annotations
 
 import contextvars
-from typing import Callable, Protocol, runtime_checkable
+from typing import Any, Callable, Protocol, runtime_checkable
 
 import numpy as np
 
+from ..configtools import ConfigError
 from .contract import force, signal_values
 
-__all__ = ["Controller", "PerCorner", "RoadAhead", "RUN_PERIODS"]
+__all__ = ["Controller", "PerCorner", "RoadAhead", "RUN_PERIODS", "check_declared"]
 
 #: The length, in control periods, of the run whose controller is being built (see the module docstring).
 RUN_PERIODS: contextvars.ContextVar[int | None] = contextvars.ContextVar("tsfnn_run_periods", default=None)
@@ -202,3 +203,20 @@ class PerCorner(Controller):
         if parts is None:
             parts = [signal_values(c.signals, n, c, self.type_name) for c, n in zip(self.controllers, self._sizes) if n]
         return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def check_declared(controller: Any, type_name: str) -> None:
+    """ConfigError on ``controller.type`` when the controller has ``signals()`` without ``signal_names`` or the
+    reverse (a controller subclassing the Protocol inherits an empty ``signals()``, which declares nothing)."""
+    for c in controller.controllers if isinstance(controller, PerCorner) else (controller,):
+        names = tuple(getattr(c, "signal_names", ()) or ())
+        signals = getattr(c, "signals", None)
+        defines = callable(signals) and getattr(signals, "__func__", None) is not Controller.signals
+        if defines and not names:
+            raise ConfigError(
+                "controller.type", f"{type_name!r}: {type(c).__name__} has signals() but no signal_names to name them"
+            )
+        if names and not defines:
+            raise ConfigError(
+                "controller.type", f"{type_name!r}: {type(c).__name__} has signal_names {names} but no signals()"
+            )

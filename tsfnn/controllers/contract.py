@@ -10,7 +10,7 @@ Gymnasium environment call them.
 - ``signals()``: exactly ``len(signal_names)`` finite real numbers (:func:`signal_values`), else the same kind of
   line.
 - ``signals()`` without ``signal_names``, or ``signal_names`` without ``signals()``: refused when the controller is
-  built (:func:`check_declared`, a ConfigError: exit 2).
+  built (:func:`tsfnn.controllers.base.check_declared`, a ConfigError: exit 2).
 """
 
 from __future__ import annotations
@@ -20,9 +20,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..configtools import ConfigError
-
-__all__ = ["ContractError", "force", "signal_values", "check_declared", "action"]
+__all__ = ["ContractError", "force", "signal_values", "action"]
 
 
 class ContractError(ValueError):
@@ -96,25 +94,6 @@ def signal_values(signals: Callable[[], Any], n: int, controller: Any, type_name
         if arr is not None and arr.shape == (n,) and arr.dtype.kind in "fiu" and np.isfinite(arr).all():
             return arr.astype(float, copy=False)
     raise _refuse(controller, type_name, "signals", value, f"{n} finite real numbers (len(signal_names) = {n})")
-
-
-def check_declared(controller: Any, type_name: str) -> None:
-    """ConfigError on ``controller.type`` when the controller has ``signals()`` without ``signal_names`` or the
-    reverse (a controller subclassing the Protocol inherits an empty ``signals()``, which declares nothing)."""
-    from .base import Controller, PerCorner
-
-    for c in controller.controllers if isinstance(controller, PerCorner) else (controller,):
-        names = tuple(getattr(c, "signal_names", ()) or ())
-        signals = getattr(c, "signals", None)
-        defines = callable(signals) and getattr(signals, "__func__", None) is not Controller.signals
-        if defines and not names:
-            raise ConfigError(
-                "controller.type", f"{type_name!r}: {type(c).__name__} has signals() but no signal_names to name them"
-            )
-        if names and not defines:
-            raise ConfigError(
-                "controller.type", f"{type_name!r}: {type(c).__name__} has signal_names {names} but no signals()"
-            )
 
 
 def action(value: Any, shape: tuple[int, ...]) -> np.ndarray:
