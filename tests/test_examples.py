@@ -1,5 +1,6 @@
 """The examples run as their READMEs say, and give the output they show (issue 13)."""
 
+import json
 import re
 import shutil
 import subprocess
@@ -143,3 +144,11 @@ def test_the_fmu_example_builds_runs_and_its_sweep_gives_the_readme_table(tmp_pa
     readme = (FMU / "README.md").read_text()
     expected = re.search(r"<!-- expected:.*?-->\n(.*?)\n<!-- end expected -->", readme, re.S).group(1)
     assert fmu_summary(out / "results.parquet") == expected
+    # its claims, judged on this batch (tsfnn check --from): each holds on its 2 pairs
+    _cli("check", folder / "claims.toml", "--out", tmp_path / "claims", "--from", out, "--quiet")
+    verdicts = json.loads((tmp_path / "claims" / "verdicts.json").read_text())
+    assert {c["id"]: (c["verdict"], c["pairs"]) for c in verdicts["claims"]} == {
+        "fmu-is-skyhook-4000": ("holds", 2),
+        "fmu-is-skyhook-8000": ("holds", 2),
+        "double-gain-comfort": ("holds", 2),
+    }
