@@ -914,31 +914,3 @@ def test_metric_units_from_names_with_rotations_and_corners():
         "unitless_fl": "",
     }
     assert {name: metric_unit(name) for name in expected} == expected
-
-
-def _sleep(seconds: float) -> float:
-    time.sleep(seconds)
-    return seconds
-
-
-def test_kill_pool_stops_a_running_case_now():
-    """Ctrl-C's cleanup terminates the worker that runs a case (here one that would sleep a minute), rather than
-    letting it finish its case and the queued ones while the interpreter's exit waits for it."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    from tsfnn.batch.engine_local import _kill_pool
-
-    pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
-    futures = [pool.submit(_sleep, 60.0) for _ in range(3)]
-    t0 = time.monotonic()
-    while not futures[0].running():
-        assert time.monotonic() - t0 < 60
-        time.sleep(0.02)
-    workers = list(pool._processes.values())
-    assert workers and all(p.is_alive() for p in workers)
-    _kill_pool(pool)
-    # the exit code, not is_alive() after one join: the pool's own thread may reap the worker first
-    while any(p.exitcode is None for p in workers):
-        assert time.monotonic() - t0 < 55, "a worker still runs its case"
-        time.sleep(0.05)

@@ -172,11 +172,19 @@ def _check_out_dir(path: str) -> Path:
 
 
 def _cmd_run(args) -> int:
-    from .config import changed_controller_source, load_experiment, unreached_events
+    from .config import load_experiment
+    from .folder_lock import folder_lock
     from .runfolder import check_run_folder
 
     config = load_experiment(args.experiment, args.overrides)
-    out = check_run_folder(_check_out_dir(args.out), args.overwrite)
+    out = _check_out_dir(args.out)
+    with folder_lock(out):  # from the check to the last file: one tsfnn per folder
+        return _run_experiment(args, config, check_run_folder(out, args.overwrite))
+
+
+def _run_experiment(args, config, out: Path) -> int:
+    from .config import changed_controller_source, unreached_events
+
     missed = unreached_events(config)
     if missed:
         print(
@@ -186,6 +194,7 @@ def _cmd_run(args) -> int:
     changed = changed_controller_source(args.experiment, config)
     if changed:
         print(f"tsfnn: warning: controller.type = {config.controller.TYPE}: {changed}", file=sys.stderr)
+    from .interrupts import from_signal
     from .plant import quiet_mujoco_log
     from .progress import Progress
     from .runfolder import write_run
@@ -198,6 +207,13 @@ def _cmd_run(args) -> int:
     bar = Progress(f"simulating {duration:g} s", duration, unit="s", enabled=not args.quiet, start_on_first_update=True)
     try:
         traj = simulate(config, progress=lambda fraction: bar.update(fraction * duration))
+    except BaseException as err:
+        if isinstance(err, Exception) or from_signal(err):
+            raise
+        # the controller's SystemExit, GeneratorExit or KeyboardInterrupt before its first step (its reset): its
+        # failure, as a compute that raises is (a Ctrl-C is an Interrupted, raised on above)
+        print(f"tsfnn: the controller raised {type(err).__name__}: {err} before the first step", file=sys.stderr)
+        return EXIT_DIVERGED
     finally:
         bar.close()
     metrics = write_run(
@@ -357,9 +373,14 @@ def _cmd_view(args) -> int:
 
 def run_main(command: Callable[[], int], prog: str = "tsfnn") -> int:
     """``command()`` with the command line's error handling: a ConfigError is one line on stderr naming the key
-    (exit 2), Ctrl-C exit 130. The repository's table scripts (experiments/*.py) run their ``main`` through it."""
+    (exit 2), Ctrl-C exit 130. The repository's table scripts (experiments/*.py) run their ``main`` through it.
+    While it runs, a Ctrl-C raises :class:`tsfnn.interrupts.Interrupted`, so that a KeyboardInterrupt that a
+    controller's code raises is that run's failure (exit 3), not an interruption."""
+    from .interrupts import signals_as_interrupts
+
     try:
-        return command()
+        with signals_as_interrupts():
+            return command()
     except ConfigError as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
         return EXIT_INVALID

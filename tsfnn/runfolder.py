@@ -15,7 +15,10 @@ hash in their metadata (:mod:`tsfnn.tablemeta`).
 :func:`write_run` writes every file into a new hidden folder beside ``DIR`` and renames it onto ``DIR`` only when
 all are written: an error or a kill midway leaves ``DIR`` as it was. ``DIR`` must be absent or empty
 (:func:`check_run_folder`), or, with ``overwrite``, hold an earlier run: that one is kept until the new one is
-complete, then replaced whole (no file of it stays beside the new files).
+complete, then replaced whole (no file of it stays beside the new files). The replacement is two renames (``DIR``
+to ``.DIR.old-PID-*``, the new folder to ``DIR``), then the removal of the old folder; a process killed between the
+renames leaves the earlier run whole in ``.DIR.old-PID-*``, and the next write (or check) of ``DIR`` puts it back
+(:func:`recover_stages`). A folder is written by one process at a time (:mod:`tsfnn.folder_lock`).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import glob
 import json
 import os
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
@@ -33,6 +37,7 @@ import pyarrow.parquet as pq
 
 from .config import ConfigError, ExperimentConfig, config_hash, dumps_toml, to_mapping
 from .controllers import signal_units
+from .folder_lock import folder_lock
 from .io import atomic_path, atomic_write_text, json_safe
 from .metrics import compute_metrics
 from .provenance import git_commit, provenance
@@ -79,8 +84,12 @@ def check_run_folder(path: str | Path, overwrite: bool = False) -> Path:
 
     Absent or empty: fine. Holding a run (any of :data:`RUN_FILES`): only with ``overwrite``. Anything else (a
     file, a batch folder, a folder of other files): never, ``overwrite`` replaces a run folder, nothing else.
+    An earlier run that a killed ``--overwrite`` left beside a missing folder is put back first
+    (:func:`recover_stages`), so it counts as the earlier run it is. Call it holding the folder's lock
+    (:func:`tsfnn.folder_lock.folder_lock`), as :func:`write_run` does.
     """
     out = Path(path)
+    recover_stages(out.absolute())
     if not out.is_dir():
         return out
     entries = sorted(p.name for p in out.iterdir())
@@ -123,34 +132,62 @@ def write_run(
     Everything is written into a hidden folder beside ``out_dir`` first, which then replaces ``out_dir`` (an empty
     folder, or with ``overwrite`` an earlier run) by renames: the old run stays whole until the new one is.
     """
-    out = check_run_folder(out_dir, overwrite).absolute()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    remove_stale_stages(out)
-    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-{os.getpid()}-", dir=out.parent))
-    try:
-        os.chmod(stage, 0o777 & ~_umask())  # mkdtemp makes 0700; the run folder should be an ordinary folder
-        metrics = _write_files(traj, config, stage, label=out.name, record=record, figures=figures)
-        _replace_folder(stage, out)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
+    out = Path(out_dir).absolute()
+    with folder_lock(out):
+        out = check_run_folder(out, overwrite)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-{os.getpid()}-", dir=out.parent))
+        try:
+            os.chmod(stage, 0o777 & ~_umask())  # mkdtemp makes 0700; the run folder should be an ordinary folder
+            metrics = _write_files(traj, config, stage, label=out.name, record=record, figures=figures)
+            _replace_folder(stage, out)
+        except BaseException:
+            shutil.rmtree(stage, ignore_errors=True)
+            raise
     return metrics
 
 
-def remove_stale_stages(out: Path) -> list[Path]:
-    """Remove the hidden folders beside ``out`` that a killed writer left: ``.NAME.new-PID-*`` (a run being
-    written) and ``.NAME.old-PID-*`` (an earlier run being replaced) whose process PID no longer exists on this
-    machine. A process that is killed (SIGKILL, power loss) cannot clean up after itself; the next write does.
-    Returns what was removed."""
-    removed = []
-    for kind in ("new", "old"):
+def recover_stages(out: Path) -> list[str]:
+    """Tidy the hidden folders beside ``out`` that a killed writer left, the earlier run first; returns the notices
+    (also printed on stderr, one line each). Only folders of a process that no longer runs on this machine (or of
+    this very process: the caller holds the folder's lock, so no write of its own is under way).
+
+    ``.NAME.old-PID-*`` holds the earlier run an ``--overwrite`` was replacing. With ``out`` missing (killed between
+    the two renames) it is renamed back to ``out``. With ``out`` holding a whole run (its ``run.json``: the new run
+    was in place, the kill came while the old one was being removed) it is removed, as the overwrite asked.
+    Otherwise it is kept, with a notice. ``.NAME.new-PID-*`` is a new run that was never put in place: removed.
+    A process that is killed (SIGKILL, power loss) cannot tidy after itself; the next write does.
+    """
+    notices: list[str] = []
+    stale = {}
+    for kind in ("old", "new"):
         prefix = f".{out.name}.{kind}-"
-        for p in out.parent.glob(glob.escape(prefix) + "*"):
-            pid = p.name[len(prefix) :].partition("-")[0]
-            if p.is_dir() and pid.isdigit() and not _alive(int(pid)):
-                shutil.rmtree(p, ignore_errors=True)
-                removed.append(p)
-    return removed
+        stale[kind] = sorted(
+            p
+            for p in out.parent.glob(glob.escape(prefix) + "*")
+            if p.is_dir() and _stale(p.name[len(prefix) :].partition("-")[0])
+        )
+    whole = (out / "run.json").is_file()  # before anything is put back
+    for old in stale["old"]:
+        if not out.exists():
+            os.rename(old, out)
+            notices.append(f"tsfnn: restored {out} from {old.name}, where an --overwrite stopped midway left it")
+        elif whole:
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            notices.append(
+                f"tsfnn: kept {old}: the earlier run of {out} that an --overwrite stopped midway was replacing; "
+                "move it back or remove it"
+            )
+    for new in stale["new"]:
+        shutil.rmtree(new, ignore_errors=True)
+    for line in notices:
+        print(line, file=sys.stderr)
+    return notices
+
+
+def _stale(pid: str) -> bool:
+    return pid.isdigit() and (int(pid) == os.getpid() or not _alive(int(pid)))
 
 
 def _alive(pid: int) -> bool:

@@ -66,6 +66,7 @@ from .controllers import build_controller, instance_config
 from .controllers.base import RUN_PERIODS, PerCorner, check_declared
 from .controllers.contract import ContractError, force, signal_values
 from .diagnostics import diagnose
+from .interrupts import from_signal
 from .plant import COEFFICIENTS
 from .road import make_road
 from .rolling_tire import RollingRoad
@@ -638,7 +639,9 @@ class _PythonChunks:
                 obs = samples[seen[k]] if sensing else x
                 try:
                     u_cmd = force(compute(tl[k - k0], obs, u_prev), n_act, controller, type_name)
-                except Exception as err:  # noqa: BLE001 - the run stops as at a divergence; the rows so far are kept
+                except BaseException as err:  # noqa: BLE001 - the run stops as at a divergence; the rows so far are kept
+                    if from_signal(err):  # a Ctrl-C, not the controller's own SystemExit or KeyboardInterrupt
+                        raise
                     divergence = _raised(err, float(t[k]), xs, names)
                     break
                 if single:
@@ -654,7 +657,9 @@ class _PythonChunks:
                 if signals is not None:  # after the NaN command, which is the loop's own message as compiled
                     try:
                         sig = signal_values(signals, n_sig, controller, type_name)
-                    except Exception as err:  # noqa: BLE001 - as a raising compute
+                    except BaseException as err:  # noqa: BLE001 - as a raising compute
+                        if from_signal(err):
+                            raise
                         divergence = _raised(err, float(t[k]), xs, names)
                         break
                 if not rate:

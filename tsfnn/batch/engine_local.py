@@ -1,10 +1,14 @@
-"""The local engine: cases on a process pool (forkserver or spawn), restarted when a worker process dies."""
+"""The local engine: cases on worker processes of its own (forkserver or spawn), one case at a time each, so that a
+process that dies or hangs costs only the case it was running."""
 
 from __future__ import annotations
 
+import contextlib
 import os
+import time
+from collections import deque
 
-from .worker import _MAX_ATTEMPTS, PRELOAD, _init_worker, run_case
+from .worker import _MAX_ATTEMPTS, PRELOAD, died_record, how_it_died, serve, timed_out_record, timeout_grace_s
 
 
 class _SingleThreadedBlas:
@@ -27,16 +31,93 @@ class _SingleThreadedBlas:
                 os.environ[k] = v
 
 
+class _Worker:
+    """One worker process (:func:`tsfnn.batch.worker.serve`), the pipe to it, and what it is doing.
+
+    ``cases``: the cases of the task it was given that it has not recorded yet, in order; ``running``: the one it
+    said it started (the first of them); ``deadline``: when its simulation passes the case's time limit plus grace
+    (cleared once the simulation has ended).
+    """
+
+    def __init__(self, ctx, initargs):
+        self.conn, child = ctx.Pipe()
+        self.process = ctx.Process(target=serve, args=(child, *initargs), daemon=True, name="tsfnn-worker")
+        self.process.start()
+        child.close()
+        self.cases: deque = deque()
+        self.running: str | None = None
+        self.started_at = 0.0
+        self.deadline: float | None = None
+        self.timeout_s: float | None = None
+
+    def give(self, task: list, keep_of, timeout_s) -> None:
+        self.cases.extend(task)
+        self.timeout_s = timeout_s
+        self.conn.send(tuple((c.case_id, c.mapping, keep_of[c.case_id], timeout_s) for c in task))
+
+    def read(self) -> tuple[list, bool]:
+        """What the process has sent so far: the (case, record) pairs of the cases it finished, and whether its
+        pipe is closed (the process is gone)."""
+        done = []
+        try:
+            while self.conn.poll():
+                msg = self.conn.recv()
+                if msg[0] == "started":
+                    self.running, self.started_at = msg[1], time.monotonic()
+                    if self.timeout_s is not None:
+                        self.deadline = self.started_at + self.timeout_s + timeout_grace_s(self.timeout_s)
+                elif msg[0] == "simulated":
+                    self.deadline = None
+                else:  # ("record", case_id, record)
+                    self.running, self.deadline = None, None
+                    done.append((self.cases.popleft(), msg[2]))
+        except (EOFError, OSError):
+            return done, True
+        return done, False
+
+    def dead(self) -> tuple[list, bool]:
+        """:meth:`read`, and whether the process is gone (read again once it is: what it sent before it died)."""
+        done, closed = self.read()
+        if closed or self.process.exitcode is not None:
+            more, _ = self.read()
+            return done + more, True
+        return done, False
+
+    def overdue(self) -> bool:
+        return self.deadline is not None and time.monotonic() > self.deadline
+
+    def end(self, how: str = "ask", timeout_s: float = 5.0) -> None:
+        """Stop the process: "ask" (no more tasks: it returns), "reap" (it is dying: its exit code, as it was),
+        "terminate" (SIGTERM) or "kill" (SIGKILL)."""
+        p = self.process
+        if how == "ask":
+            with contextlib.suppress(OSError):
+                self.conn.send(None)
+        elif how != "reap" and p.is_alive():
+            p.kill() if how == "kill" else p.terminate()
+        p.join(timeout_s)
+        if p.is_alive():
+            p.kill()
+            p.join(timeout_s)
+        self.conn.close()
+
+
 def _run_local(todo, workers: int, start_method: str, keep_of, timeout_s, sink) -> int:
-    """Run ``todo`` on a ProcessPoolExecutor of ``workers`` processes; returns the number of cases lost.
+    """Run ``todo`` on ``workers`` worker processes; returns the number of cases lost (none: every case ends as a
+    row, also the one whose worker died or never returned).
+
+    Each worker process runs one case at a time and says which (:func:`tsfnn.batch.worker.serve`), so a process
+    that dies (any signal, ``os._exit``, a segfault in native code, the OOM killer) costs an attempt to the case it
+    was running and to no other; that case starts again on a new process, and after ``_MAX_ATTEMPTS`` deaths it is
+    an "error" row saying how its process died. A case past ``timeout_s`` (plus
+    :func:`~tsfnn.batch.worker.timeout_grace_s`) whose simulation does not stop by itself has its process ended and
+    replaced: it is a "timed out" row.
 
     ``keep_of``: case id -> what the case keeps; ``timeout_s``: each case's limit (None: none); ``sink``: receives
     ``on_record(case, record)``, ``tick()`` and ``message(text)`` (the batch folder). Raises KeyboardInterrupt after
-    cleanup.
+    stopping every worker.
     """
     import multiprocessing as mp
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-    from concurrent.futures.process import BrokenProcessPool
 
     from ..controllers import search_dirs
 
@@ -45,62 +126,65 @@ def _run_local(todo, workers: int, start_method: str, keep_of, timeout_s, sink) 
         # The forkserver is single-threaded and imports these before any MuJoCo model exists, so forking it is
         # safe; it is started once per driver process (the preload only counts before its first use).
         ctx.set_forkserver_preload(list(PRELOAD))
+    initargs = (os.getpid(), search_dirs())
     attempts: dict[str, int] = {}
-    queue = list(todo)
-    lost = 0
+    queue = deque(todo)
+    pool: list[_Worker] = []
     with _SingleThreadedBlas():
-        while queue:
-            pool = ProcessPoolExecutor(
-                max_workers=min(workers, len(queue)),
-                mp_context=ctx,
-                initializer=_init_worker,
-                initargs=(os.getpid(), search_dirs()),
-            )
-            try:
-                futures = {pool.submit(run_case, c.case_id, c.mapping, keep_of[c.case_id], timeout_s): c for c in queue}
-                queue = []
-                pending = set(futures)
-                while pending:
-                    finished, pending = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
-                    for fut in finished:
-                        case = futures[fut]
-                        try:
-                            record = fut.result()
-                        except BrokenProcessPool:
-                            attempts[case.case_id] = attempts.get(case.case_id, 0) + 1
-                            if attempts[case.case_id] < _MAX_ATTEMPTS:
-                                queue.append(case)
-                            else:  # not recorded as finished: a later --resume tries it again
-                                lost += 1
-                                sink.message(
-                                    f"tsfnn: case {case.case_id} lost: the worker process died "
-                                    f"{_MAX_ATTEMPTS} times while it was running or queued"
-                                )
-                        else:
-                            sink.on_record(case, record)
-                    sink.tick()
-                if queue:
-                    sink.message(f"tsfnn: a worker process died; starting {len(queue)} unfinished cases again")
-                pool.shutdown(wait=True)
-            except BaseException:
-                _kill_pool(pool)
-                raise
-    return lost
+        try:
+            while queue or any(w.cases for w in pool):
+                for w in pool:
+                    if not w.cases and queue:
+                        w.give([queue.popleft()], keep_of, timeout_s)
+                while queue and len(pool) < workers:
+                    pool.append(_Worker(ctx, initargs))
+                    pool[-1].give([queue.popleft()], keep_of, timeout_s)
+                deadlines = [w.deadline for w in pool if w.deadline is not None]
+                wait_s = min([1.0, *(d - time.monotonic() for d in deadlines)])
+                mp.connection.wait([w.conn for w in pool] + [w.process.sentinel for w in pool], max(wait_s, 0.0))
+                for w in list(pool):
+                    done, dead = w.dead()
+                    for case, record in done:
+                        sink.on_record(case, record)
+                    if dead:
+                        pool.remove(w)
+                        w.end("reap")
+                        queue.extendleft(reversed(_charge_death(w, attempts, sink)))
+                    elif w.overdue():
+                        pool.remove(w)
+                        w.end("kill")
+                        case = w.cases.popleft()
+                        sink.on_record(case, timed_out_record(case.case_id, timeout_s, time.monotonic() - w.started_at))
+                        queue.extendleft(reversed(w.cases))  # the rest of its task had not started
+                sink.tick()
+        except BaseException:
+            for w in pool:
+                w.end("terminate")
+            raise
+        for w in pool:
+            w.end("ask")
+    return 0
 
 
-def _kill_pool(pool) -> None:
-    """Cancel what is queued and stop the running cases now (a running case cannot be cancelled otherwise)."""
-    terminate = getattr(pool, "terminate_workers", None)  # Python >= 3.14
-    if terminate is not None:
-        pool.shutdown(wait=False, cancel_futures=True)
-        terminate()
-        return
-    # Python < 3.14: the pool's private worker table, read before shutdown() empties it (else the workers run on
-    # through their queued cases, and the interpreter's exit waits for them)
-    processes = dict(getattr(pool, "_processes", None) or {})
-    pool.shutdown(wait=False, cancel_futures=True)
-    for p in processes.values():
-        if p.is_alive():
-            p.terminate()
-    for p in processes.values():
-        p.join(timeout=5)
+def _charge_death(w: _Worker, attempts: dict[str, int], sink) -> list:
+    """Worker ``w`` died: charge an attempt to the case it was running (the first of its unfinished ones: a process
+    that dies before it says it started one dies of that one's set-up) and return the cases to start again: that
+    case while it has attempts left, then the others of its task, which had not started and are not charged."""
+    if not w.cases:  # died idle (killed from outside between cases): nothing to charge
+        return []
+    return charge(w.cases[0], how_it_died(w.process.exitcode), attempts, sink) + list(w.cases)[1:]
+
+
+def charge(case, how: str, attempts: dict[str, int], sink) -> list:
+    """One death of the process running ``case`` (``how`` it died): ``[case]`` to start it again while it has
+    attempts left, else ``[]`` after recording it as an "error" row saying how its process died."""
+    n = attempts[case.case_id] = attempts.get(case.case_id, 0) + 1
+    if n < _MAX_ATTEMPTS:
+        sink.message(
+            f"tsfnn: case {case.case_id}: its worker process died ({how}); starting it again "
+            f"(attempt {n + 1} of {_MAX_ATTEMPTS})"
+        )
+        return [case]
+    sink.message(f"tsfnn: case {case.case_id}: its worker process died {n} times ({how}); recorded as an error")
+    sink.on_record(case, died_record(case.case_id, how, n))
+    return []

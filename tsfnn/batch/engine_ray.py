@@ -6,12 +6,14 @@ import contextlib
 import logging
 import os
 import sys
+import time
+from collections import deque
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
 from ..config import ConfigError
 from .sweep import Case
-from .worker import _MAX_ATTEMPTS, _one_line, run_case
+from .worker import _one_line
 
 #: The first Ray with token authentication (RAY_AUTH_MODE=token); the ray extra requires it.
 RAY_MIN_VERSION = (2, 52)
@@ -192,32 +194,92 @@ def _probe_ray_address(address: str) -> None:
         ) from None
 
 
-def _run_ray(ray, todo, workers: int | None, keep_of, timeout_s, sink) -> int:
-    """Run ``todo`` as Ray tasks on a connected Ray; returns the number of cases lost.
+#: This Ray worker's case process (engine_local._Worker), kept from one task to the next (a Ray worker runs one
+#: task at a time), and started again after it dies.
+_CHILD = None
+
+
+class _Job:
+    """What a case process needs of a case (Case itself holds config objects, which Ray need not ship)."""
+
+    def __init__(self, case_id: str, mapping: dict[str, Any]):
+        self.case_id, self.mapping = case_id, mapping
+
+
+def _supervised_case(case_id: str, mapping, keep, timeout_s, search_dirs=()) -> tuple[str, Any]:
+    """A Ray task: the case run in a process of its own under this Ray worker, as the local engine runs it.
+
+    Returns ("record", record); ("died", how) when the case's process died (the driver charges the attempt and
+    starts it again); or ("timed out", wall_s) when it passed ``timeout_s`` plus grace without stopping by itself
+    (its process was ended). The Ray worker itself survives whatever the case does, and says how the case's process
+    died (a dead Ray worker says only that it died).
+    """
+    import multiprocessing as mp
+
+    from .engine_local import _SingleThreadedBlas, _Worker
+    from .worker import PRELOAD, how_it_died
+
+    global _CHILD
+    if _CHILD is None or _CHILD.process.exitcode is not None:
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(list(PRELOAD))
+        with _SingleThreadedBlas():
+            _CHILD = _Worker(ctx, (os.getpid(), tuple(search_dirs)))
+    w = _CHILD
+    w.give([_Job(case_id, mapping)], {case_id: keep}, timeout_s)
+    while True:
+        mp.connection.wait([w.conn, w.process.sentinel], 1.0)
+        done, dead = w.dead()
+        if done:
+            return "record", done[0][1]
+        if dead:
+            _CHILD = None
+            w.end("reap")
+            return "died", how_it_died(w.process.exitcode)
+        if w.overdue():
+            _CHILD = None
+            w.end("kill")
+            return "timed out", time.monotonic() - w.started_at
+
+
+def _run_ray(ray, todo, workers: int | None, keep_of, timeout_s, sink) -> None:
+    """Run ``todo`` as Ray tasks on a connected Ray (:func:`_supervised_case`), every case to its row.
 
     ``workers`` caps the cases in flight (None: all); ``keep_of``, ``timeout_s`` and ``sink`` as for
-    :func:`tsfnn.batch.engine_local._run_local`. Raises KeyboardInterrupt after cleanup.
+    :func:`tsfnn.batch.engine_local._run_local`, and as there a case whose process dies is charged an attempt
+    (also when the Ray worker running it dies: killed from outside, or by Ray's memory monitor), no other case.
+    Raises KeyboardInterrupt after cancelling what is in flight.
     """
-    remote = ray.remote(num_cpus=1, max_retries=_MAX_ATTEMPTS - 1)(run_case)
+    from ..controllers import search_dirs
+    from .engine_local import charge
+    from .worker import timed_out_record
+
+    # Ray retries nothing: a case's deaths are counted here, one case at a time
+    remote = ray.remote(num_cpus=1, max_retries=0)(_supervised_case)
+    dirs = search_dirs()
     limit = workers or len(todo)  # on a cluster (or a Ray already running) --workers caps the cases in flight
-    queue = list(todo)
+    queue = deque(todo)
     in_flight: dict[Any, Case] = {}
-    lost = 0
+    attempts: dict[str, int] = {}
     try:
         while queue or in_flight:
             while queue and len(in_flight) < limit:
-                c = queue.pop(0)
-                in_flight[remote.remote(c.case_id, c.mapping, keep_of[c.case_id], timeout_s)] = c
+                c = queue.popleft()
+                in_flight[remote.remote(c.case_id, c.mapping, keep_of[c.case_id], timeout_s, dirs)] = c
             ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=1.0)
             for ref in ready:
                 case = in_flight.pop(ref)
                 try:
-                    record = ray.get(ref)
-                except ray.exceptions.RayError as err:  # the worker or its node died, after Ray's retries
-                    sink.message(f"tsfnn: case {case.case_id} lost: {_one_line(err)[:200]}")
-                    lost += 1
+                    kind, value = ray.get(ref)
+                except ray.exceptions.RayError as err:  # the Ray worker (or its node) died under the case
+                    queue.extendleft(charge(case, f"the Ray worker died: {_one_line(err)[:200]}", attempts, sink))
                     continue
-                sink.on_record(case, record)
+                if kind == "record":
+                    sink.on_record(case, value)
+                elif kind == "died":
+                    queue.extendleft(charge(case, value, attempts, sink))
+                else:
+                    sink.on_record(case, timed_out_record(case.case_id, timeout_s, value))
             sink.tick()
     except BaseException:
         for ref in in_flight:
@@ -226,4 +288,3 @@ def _run_ray(ray, todo, workers: int | None, keep_of, timeout_s, sink) -> int:
             except Exception:  # noqa: BLE001 - best effort while stopping
                 pass
         raise
-    return lost

@@ -7,14 +7,15 @@ import contextlib
 import json
 import math
 import os
-import signal
-import threading
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from ..config import ConfigError, dumps_toml
+from ..folder_lock import folder_lock
+from ..interrupts import signals_as_interrupts
 from ..io import atomic_path, atomic_write_text, json_safe
 from ..progress import Progress
 from ..provenance import provenance
@@ -44,12 +45,13 @@ class BatchResult:
 
     @property
     def exit_code(self) -> int:
-        """The CLI's: 130 interrupted, 4 some cases failed, 1 some were lost (run again with resume), else 0."""
+        """The CLI's: 130 interrupted; 1 some cases did not finish (run again with resume), whatever the others
+        did; 4 every case finished and some failed; 0 every case finished and none failed."""
         if self.interrupted:
             return 130
-        if self.failed:
-            return 4
-        return 1 if self.lost else 0
+        if self.lost or self.done + self.skipped < self.total:
+            return 1
+        return 4 if self.failed else 0
 
 
 def _resolved_sweep_toml(
@@ -161,21 +163,22 @@ def run_batch(
     """
     t0 = time.perf_counter()
     plan = _plan(sweep, Path(out_dir), engine, workers, address, resume, keep, case_timeout_s, mp_start_method)
-    # Everything up to the Ray connection only reads: a bad --address must leave the folder as it was.
-    finished = _finished_rows(plan) if resume else {}
-    todo = [c for c in sweep.cases if c.case_id not in finished]
-    # Connected (or started) before the first write; ConfigError naming --address when it cannot be reached.
-    if engine == "ray" and todo:
-        from ..controllers import shipped_modules
+    with folder_lock(plan.out_dir):  # one process per batch folder, from the resume's read to the last row
+        # Everything up to the Ray connection only reads: a bad --address must leave the folder as it was.
+        finished = _finished_rows(plan) if resume else {}
+        todo = [c for c in sweep.cases if c.case_id not in finished]
+        # Connected (or started) before the first write; ConfigError naming --address when it cannot be reached.
+        if engine == "ray" and todo:
+            from ..controllers import shipped_modules
 
-        session = ray_session(workers, address, shipped_modules(c.config.controller for c in todo))
-    else:
-        session = contextlib.nullcontext()
-    with session as ray:
-        bar = Progress("batch", len(sweep.cases), unit="cases", enabled=progress, initial=len(finished))
-        folder = _BatchFolder(plan, finished, bar)
-        folder.open()
-        lost, interrupted = folder.run(todo, ray)
+            session = ray_session(workers, address, shipped_modules(c.config.controller for c in todo))
+        else:
+            session = contextlib.nullcontext()
+        with session as ray:
+            bar = Progress("batch", len(sweep.cases), unit="cases", enabled=progress, initial=len(finished))
+            folder = _BatchFolder(plan, finished, bar)
+            folder.open()
+            lost, interrupted = folder.run(todo, ray)
     return BatchResult(
         total=len(sweep.cases),
         done=folder.done,
@@ -277,28 +280,26 @@ class _BatchFolder:
         """Run ``todo`` on the plan's engine; returns (cases lost, interrupted). The table is whole at the end."""
         plan = self.plan
         interrupted = False
-        lost = 0
-        restore = _sigterm_as_interrupt()
         try:
-            if todo:
-                if plan.engine == "local":
+            with signals_as_interrupts(sigterm=True):  # SIGTERM (a scheduler, ``kill``) stops it as Ctrl-C does
+                if todo and plan.engine == "local":
                     workers = min(plan.workers or os.cpu_count() or 1, len(todo))
-                    lost = _run_local(todo, workers, plan.mp_start_method, plan.keep_of, plan.case_timeout_s, self)
-                else:
-                    lost = _run_ray(ray, todo, plan.workers, plan.keep_of, plan.case_timeout_s, self)
-        except KeyboardInterrupt:
+                    _run_local(todo, workers, plan.mp_start_method, plan.keep_of, plan.case_timeout_s, self)
+                elif todo:
+                    _run_ray(ray, todo, plan.workers, plan.keep_of, plan.case_timeout_s, self)
+        except KeyboardInterrupt:  # the cases' code runs in other processes: this is a signal to this one
             interrupted = True
-            lost = len(self.sweep.cases) - len(self.rows)
         finally:
-            restore()
             self.flush()
+        # what did not finish, whatever the reason: the exit code says so (never 0 for a half-finished batch)
+        lost = len(self.sweep.cases) - len(self.rows)
         self.progress.close()
         if interrupted:
             self.message(
                 f"tsfnn: interrupted; {len(self.rows)} of {len(self.sweep.cases)} cases kept in {plan.results_path}"
             )
         elif lost:
-            self.message(f"tsfnn: {lost} cases did not finish (a worker died); run again with --resume")
+            self.message(f"tsfnn: {lost} of {len(self.sweep.cases)} cases did not finish; run again with --resume")
         return lost, interrupted
 
     def flush(self) -> None:
@@ -320,7 +321,8 @@ class _BatchFolder:
         self.done += 1
         if record["status"] != "ok":
             self.failed += 1
-        self._warn_on_version_mismatch(record.get("provenance") or {})
+        if record.get("provenance"):  # none when its worker died: nothing to compare
+            self._warn_on_version_mismatch(record["provenance"])
         self.dirty = True
         self.tick()
 
@@ -334,7 +336,11 @@ class _BatchFolder:
         self.progress.update(len(self.rows))
 
     def message(self, text: str) -> None:
-        self.progress.message(text)
+        """A line on stderr, also without a progress bar: --quiet silences progress, never errors or warnings."""
+        if self.progress.enabled:
+            self.progress.message(text)
+        else:
+            print(text, file=sys.stderr, flush=True)
 
     def _warn_on_version_mismatch(self, prov: dict[str, Any]) -> None:
         for k in ("tsfnn", "git_commit", "mujoco", "numpy"):
@@ -362,15 +368,3 @@ def _case_document(case: Case, record: dict[str, Any], sweep: Sweep) -> dict[str
         "config": case.mapping,
         "provenance": record.get("provenance"),
     }
-
-
-def _sigterm_as_interrupt() -> Callable[[], None]:
-    """SIGTERM (a scheduler, ``kill``) stops the batch like Ctrl-C; returns the function restoring the handler."""
-    if threading.current_thread() is not threading.main_thread():
-        return lambda: None
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-
-    old = signal.signal(signal.SIGTERM, handler)
-    return lambda: signal.signal(signal.SIGTERM, old)

@@ -1,5 +1,7 @@
 """One case in a worker process: simulate it from its resolved mapping and return its record (never raising for a
-failing case), with the worker's provenance; the worker's set-up (Ctrl-C, orphan watch, warm-up)."""
+failing case), with the worker's provenance; the worker's set-up (Ctrl-C, orphan watch, warm-up); the loop of a
+worker process that runs the cases its parent sends (:func:`serve`) and the words for how one died
+(:func:`how_it_died`)."""
 
 from __future__ import annotations
 
@@ -12,9 +14,11 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..config import ConfigError, experiment_from_mapping
+from ..interrupts import from_signal
 from ..provenance import provenance
 
-#: How many times a case is started again after its worker process died (an OOM kill, a segfault).
+#: How many times a case is started in all when its worker process dies while running it (an OOM kill, a
+#: segfault in native code, ``os._exit``): after the last, the case is an "error" row saying how the worker died.
 _MAX_ATTEMPTS = 3
 
 
@@ -70,7 +74,11 @@ def _timeout_watch(t0: float, limit: float, duration: float) -> Callable[[float]
 
 
 def run_case(
-    case_id: str, mapping: dict[str, Any], keep: str | None = None, case_timeout_s: float | None = None
+    case_id: str,
+    mapping: dict[str, Any],
+    keep: str | None = None,
+    case_timeout_s: float | None = None,
+    on_event: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Simulate one case from its resolved mapping; return its record (never raises for a failing case).
 
@@ -81,9 +89,17 @@ def run_case(
     ``case_timeout_s``: a limit on the case's wall time, checked during the simulation (about every 1 % of the
     run); past it the simulation stops and the record has status "error", the error ``timed out: ...`` (the limit
     and the simulated time reached) and no traceback. The metrics after the simulation are not limited.
+
+    ``on_event``: called with "started" when the case starts (after the worker's warm-up) and "simulated" when its
+    simulation has ended, so that the parent can time the simulation alone (:func:`serve`).
+
+    Any exception of the case's code is its record, ``SystemExit``, ``KeyboardInterrupt`` and ``GeneratorExit``
+    included: only a signal to this process (:func:`tsfnn.interrupts.from_signal`) goes on up.
     """
     _warm_up()
+    event = on_event or (lambda name: None)
     t0 = time.perf_counter()
+    event("started")
     record: dict[str, Any] = {"case_id": case_id, "status": "error", "error": None, "traceback": None, "metrics": {}}
     files: dict[str, bytes] = {}
     config = None
@@ -96,6 +112,7 @@ def run_case(
         config = experiment_from_mapping(mapping)
         watch = None if case_timeout_s is None else _timeout_watch(t0, case_timeout_s, config.sim.duration)
         traj = simulate(config, progress=watch)  # a divergence comes with its hint (diagnostics.diagnose)
+        event("simulated")
         if traj.divergence is None:
             record["status"] = "ok"
             record["metrics"] = {k: float(v) for k, v in compute_metrics(traj, config).items()}
@@ -108,13 +125,91 @@ def run_case(
         record["error"] = _one_line(str(err))
     except ConfigError as err:
         record["error"] = _one_line(f"invalid configuration: {err}")
-    except Exception as err:  # noqa: BLE001 - a case that raises is a row with its error; the batch goes on
+    except BaseException as err:  # noqa: BLE001 - a case that raises is a row with its error; the batch goes on
+        if from_signal(err):
+            raise
         record["error"] = _one_line(f"{type(err).__name__}: {err}")
         record["traceback"] = traceback.format_exc()
     record["wall_s"] = time.perf_counter() - t0
     record["provenance"] = provenance(config)  # this worker's: the batch warns when it differs from its own
     record["files"] = files
     return record
+
+
+def serve(conn, driver_pid: int | None = None, search_dirs: tuple[str, ...] = ()) -> None:
+    """A worker process's life: run the tasks that arrive on ``conn`` until it closes (or sends None).
+
+    A task is a tuple of cases ``(case_id, mapping, keep, case_timeout_s)``, run one after the other (one case
+    today; a pack of several is the same message). For each, the process sends ``("started", case_id)`` when it
+    starts, ``("simulated", case_id)`` when its simulation has ended, and ``("record", case_id, record)``. So the
+    parent knows at every instant which case this process is running: when the process dies, that case alone is
+    charged, and the cases of its task that had not started are simply sent again.
+    """
+    _init_worker(driver_pid, search_dirs)
+    while True:
+        try:
+            task = conn.recv()
+        except (EOFError, OSError):  # the parent is gone
+            return
+        if task is None:
+            return
+        for case_id, mapping, keep, timeout_s in task:
+
+            def event(name: str, case_id=case_id) -> None:
+                conn.send((name, case_id))
+
+            record = run_case(case_id, mapping, keep, timeout_s, on_event=event)
+            conn.send(("record", case_id, record))
+
+
+def died_record(case_id: str, how: str, attempts: int) -> dict[str, Any]:
+    """The record of a case whose worker process died ``attempts`` times while running it (the last time: ``how``)."""
+    times = "once" if attempts == 1 else f"{attempts} times"
+    return {
+        "case_id": case_id,
+        "status": "error",
+        "error": f"the worker process died {times} while running this case (the last time {how})",
+        "traceback": None,
+        "metrics": {},
+        "wall_s": None,
+        "provenance": None,  # the worker's is unknown: it is gone
+        "files": {},
+    }
+
+
+def timed_out_record(case_id: str, limit_s: float, wall_s: float) -> dict[str, Any]:
+    """The record of a case whose simulation passed ``case_timeout_s`` without returning to the timeout check (a
+    ``compute`` or a native call that never ends): its worker process was ended."""
+    return {
+        "case_id": case_id,
+        "status": "error",
+        "error": f"timed out: case_timeout_s = {limit_s:g} s of wall time reached and the case did not stop "
+        f"(its worker process was ended after {wall_s:.3g} s)",
+        "traceback": None,
+        "metrics": {},
+        "wall_s": wall_s,
+        "provenance": None,
+        "files": {},
+    }
+
+
+def timeout_grace_s(limit_s: float) -> float:
+    """How long past ``case_timeout_s`` a parent waits for the case's own check (about every 1 % of the run)
+    before it ends the worker process: the check gives the better message (the simulated time reached)."""
+    return max(2.0, 0.1 * limit_s)
+
+
+def how_it_died(exitcode: int | None) -> str:
+    """A process's end in words from its exit code (negative: the signal): "killed by SIGKILL (signal 9)"."""
+    if exitcode is None:
+        return "ended without an exit code"
+    if exitcode < 0:
+        try:
+            name = signal.Signals(-exitcode).name
+        except ValueError:
+            name = "an unknown signal"
+        return f"killed by {name} (signal {-exitcode})"
+    return f"exited with code {exitcode}"
 
 
 _WARM = False

@@ -343,7 +343,11 @@ def build_controller(config, plant, control_period: float) -> Controller:
         controller = spec.factory(params, plant, control_period)
     except ConfigError:
         raise
-    except Exception as err:  # noqa: BLE001 - the user's constructor: one line naming the type and the cause
+    except BaseException as err:  # noqa: BLE001 - the user's constructor: one line naming the type and the cause
+        from ..interrupts import from_signal
+
+        if from_signal(err):  # a Ctrl-C, not the constructor's own SystemExit or KeyboardInterrupt
+            raise
         raise _fail("controller.type", spec.type_name, f"the constructor raised {type(err).__name__}: {err}") from None
     if not callable(getattr(controller, "compute", None)):
         raise _fail("controller.type", spec.type_name, "the built object has no compute(t, x, u_prev) method")
