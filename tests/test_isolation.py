@@ -364,3 +364,171 @@ def test_how_it_died_names_the_signal_or_the_exit_code():
     assert how_it_died(-11) == "killed by SIGSEGV (signal 11)"
     assert how_it_died(3) == "exited with code 3"
     assert textwrap.dedent(how_it_died(None)) == "ended without an exit code"
+
+
+# ---------------------------------------------------------------------------------- --overwrite at every instant
+
+_WRITER = """
+import os, shutil, signal, sys
+from tsfnn import runfolder
+from tsfnn.config import experiment_from_mapping
+from tsfnn.sim import simulate
+
+out, step = sys.argv[1], sys.argv[2]
+def die():
+    os.kill(os.getpid(), signal.SIGKILL)
+if step == "writing":  # the new run's files written in its hidden folder, nothing renamed yet
+    write = runfolder._write_files
+    runfolder._write_files = lambda *a, **k: (write(*a, **k), die())
+if step == "between":  # the earlier run moved aside, the new one not yet in place
+    rename = os.rename
+    os.rename = lambda a, b: (rename(a, b), ".old-" in str(b) and die())
+if step == "removing":  # the new run in place, the earlier one about to be removed
+    rmtree = shutil.rmtree
+    shutil.rmtree = lambda p, *a, **k: die() if ".old-" in str(p) else rmtree(p, *a, **k)
+config = experiment_from_mapping({"sim": {"duration": 0.2}, "controller": {"type": "skyhook"}})
+runfolder.write_run(simulate(config), config, out, record=False, figures=False, overwrite=True)
+"""
+
+
+def _first_run(out: Path) -> dict[str, bytes]:
+    from tsfnn.runfolder import write_run
+    from tsfnn.sim import simulate
+
+    config = experiment_from_mapping({"sim": {"duration": 0.2}, "controller": {"type": "passive"}})
+    write_run(simulate(config), config, out, record=False, figures=False)
+    return _files(out)
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def _controller_of(folder: Path) -> str:
+    import tomllib
+
+    return tomllib.loads((folder / "config.resolved.toml").read_text())["controller"]["type"]
+
+
+@pytest.mark.parametrize("step", ["writing", "between", "removing"])
+def test_an_overwrite_killed_at_any_step_leaves_a_whole_run_in_the_folder(tmp_path, step, capsys):
+    from tsfnn.runfolder import check_run_folder
+
+    out = tmp_path / "run"
+    before = _first_run(out)
+    env = dict(os.environ, PYTHONPATH=str(ROOT), TSFNN_NUMBA="0")
+    writer = subprocess.run([sys.executable, "-c", _WRITER, str(out), step], env=env, capture_output=True, timeout=120)
+    assert writer.returncode == -signal.SIGKILL, writer.stderr.decode()
+    # what it left beside the folder (and its lock file, which a killed holder cannot remove; a lock file is free)
+    hidden = sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".") and p.name != ".run.lock")
+    assert hidden and all(name.startswith((".run.new-", ".run.old-")) for name in hidden)
+    if step == "between":
+        assert not out.exists()  # the earlier run is only in .run.old-PID-*
+    # the next run into the folder, without --overwrite: the earlier run (or the new one, once it was in place) is
+    # the folder's, whole, and it refuses to replace it
+    with pytest.raises(ConfigError, match="holds an earlier run"):
+        check_run_folder(out)
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith((".run.new-", ".run.old-"))]
+    if step == "removing":
+        assert _controller_of(out) == "skyhook" and set(_files(out)) == set(before)
+    else:
+        assert _files(out) == before
+    assert ("restored" in capsys.readouterr().err) == (step == "between")
+
+
+def test_a_failed_rename_back_leaves_the_earlier_run_to_be_restored(tmp_path, monkeypatch, capsys):
+    """The second rename and the rename back both fail (a full or failing disk): the earlier run stays whole in its
+    hidden folder, and the next check of the folder puts it back."""
+    from tsfnn.runfolder import check_run_folder, write_run
+    from tsfnn.sim import simulate
+
+    out = tmp_path / "run"
+    before = _first_run(out)
+    real, calls = os.rename, []
+
+    def rename(a, b):
+        calls.append((a, b))
+        if len(calls) > 1:
+            raise OSError("simulated failure")
+        real(a, b)
+
+    monkeypatch.setattr(os, "rename", rename)
+    config = experiment_from_mapping({"sim": {"duration": 0.2}, "controller": {"type": "skyhook"}})
+    with pytest.raises(OSError, match="simulated failure"):
+        write_run(simulate(config), config, out, record=False, figures=False, overwrite=True)
+    monkeypatch.setattr(os, "rename", real)
+    assert not out.exists() and len(list(tmp_path.glob(".run.old-*"))) == 1
+    with pytest.raises(ConfigError, match="holds an earlier run"):
+        check_run_folder(out)
+    assert _files(out) == before
+    assert f"tsfnn: restored {out.absolute()} from .run.old-" in capsys.readouterr().err
+
+
+def test_an_old_run_beside_a_folder_that_is_not_a_run_is_kept_with_a_notice(tmp_path, capsys):
+    from tsfnn.runfolder import check_run_folder
+
+    out = tmp_path / "run"
+    before = _first_run(out)
+    old = tmp_path / ".run.old-999999999-x"  # a pid that no process has
+    os.rename(out, old)
+    out.mkdir()
+    check_run_folder(out)  # empty: fine to write
+    assert _files(old) == before
+    assert f"tsfnn: kept {old}" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------------- one process per folder
+
+_HOLDER = """
+import sys, time
+from tsfnn.folder_lock import folder_lock
+with folder_lock(sys.argv[1]):
+    print("held", flush=True)
+    time.sleep(60)
+"""
+
+
+def test_a_folder_written_by_another_process_is_refused_with_its_holder(tmp_path):
+    import socket
+
+    path = _sweep(tmp_path, [("good", "none")])
+    out = tmp_path / "out"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    holder = subprocess.Popen([sys.executable, "-c", _HOLDER, str(out)], env=env, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline() == "held\n"
+        who = f"pid {holder.pid} on {socket.gethostname()}"
+        r = _tsfnn("batch", path, "--out", out, "--resume")
+        assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+        assert f"--out: {out} is being written by another tsfnn ({who})" in r.stderr
+        exp = tmp_path / "base.toml"
+        r = _tsfnn("run", exp, "--out", out, "--no-record", "--no-figures")
+        assert r.returncode == 2 and who in r.stderr, r.stderr
+        assert not out.exists()
+    finally:
+        holder.kill()  # the kernel lets go of a killed holder's lock
+        holder.wait()
+    assert run_batch(load_sweep(path), out, progress=False).exit_code == 0
+
+
+def test_a_second_resume_of_a_running_batch_is_refused_and_each_case_runs_once(tmp_path):
+    path = _sweep(tmp_path, [("slow", "wait"), ("good", "none")])
+    out = tmp_path / "out"
+    env = dict(os.environ, PYTHONPATH=str(ROOT), TSFNN_NUMBA="0")
+    first = subprocess.Popen(
+        [sys.executable, "-m", "tsfnn.cli", "batch", str(path), "--out", str(out), "--workers", "2", "--quiet"],
+        env=env,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    t0 = time.monotonic()
+    while not list(tmp_path.glob("pid-slow-*")):
+        assert first.poll() is None and time.monotonic() - t0 < 60
+        time.sleep(0.02)
+    second = _tsfnn("batch", path, "--out", out, "--resume", "--quiet")
+    assert second.returncode == 2 and "is being written by another tsfnn" in second.stderr, second.stderr
+    (tmp_path / "go").touch()
+    _, err = first.communicate(timeout=60)
+    assert first.returncode == 0, err
+    assert _runs(tmp_path) == {"slow": 1, "good": 1}
+    assert not (tmp_path / ".out.lock").exists()  # let go and removed at the end

@@ -148,7 +148,7 @@ def test_a_killed_writer_leaves_nothing_that_the_next_run_keeps(tmp_path, capsys
     proc.wait()
     stale = [p.name for p in tmp_path.iterdir() if p.name.startswith(".run.new-")]
     assert len(stale) == 1 and stale[0].startswith(f".run.new-{proc.pid}-")
-    live = tmp_path / f".run.new-{os.getpid()}-elsewhere"  # another writer of this folder, still running
+    live = tmp_path / f".run.new-{os.getppid()}-elsewhere"  # another process's (still running) stage: kept
     live.mkdir()
     assert run(capsys, *paper(out, "sim.duration=0.1", extra=[*QUICK, "--overwrite"]))[0] == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["run", live.name])

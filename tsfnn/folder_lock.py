@@ -8,7 +8,8 @@ The lock is ``fcntl.flock`` on the file ``.NAME.lock`` beside the folder ``NAME`
 replaced whole by a rename (:mod:`tsfnn.runfolder`), which would carry a lock file inside it away, and a batch
 whose Ray cluster cannot be reached must leave no trace. The kernel drops the lock when its process ends, however
 it ends, so a killed writer never leaves a folder locked; the file, which says who holds the lock
-(``pid 1234 on host``), is removed when the lock is let go. Where ``fcntl`` does not exist (Windows) nothing is
+(``pid 1234 on host``), is removed when the lock is let go (a killed holder leaves it; it locks nothing, and the
+next holder removes it). Where ``fcntl`` does not exist (Windows) nothing is
 locked.
 """
 
