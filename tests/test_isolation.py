@@ -532,3 +532,90 @@ def test_a_second_resume_of_a_running_batch_is_refused_and_each_case_runs_once(t
     assert first.returncode == 0, err
     assert _runs(tmp_path) == {"slow": 1, "good": 1}
     assert not (tmp_path / ".out.lock").exists()  # let go and removed at the end
+
+
+# ------------------------------------------------------------------------------------------------------- Ray
+
+
+def _processes_naming(text: str) -> list[int]:
+    """The processes whose command line contains ``text`` (Linux /proc)."""
+    pids = []
+    for p in Path("/proc").iterdir():
+        try:
+            if p.name.isdigit() and text.encode() in (p / "cmdline").read_bytes():
+                pids.append(int(p.name))
+        except OSError:
+            pass
+    return pids
+
+
+def _start_ray_batch(tmp_path: Path, path: Path, temp: Path, *extra) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(ROOT), TSFNN_NUMBA="0", TMPDIR=str(temp))
+    args = ["batch", str(path), "--out", str(tmp_path / "out"), "--engine", "ray", "--workers", "2", *extra]
+    return subprocess.Popen(
+        [sys.executable, "-m", "tsfnn.cli", *args],
+        env=env,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+
+
+@pytest.fixture
+def short_tmp():
+    """A temp folder of a short name: Ray's socket paths under it must fit the 107 bytes of a Unix socket's."""
+    import shutil
+    import tempfile
+
+    folder = Path(tempfile.mkdtemp(prefix="tsfnn-t-", dir="/tmp"))
+    yield folder
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+@pytest.mark.ray
+@pytest.mark.slow
+def test_on_ray_a_dead_case_process_costs_only_its_case_and_ray_leaves_nothing(tmp_path, short_tmp):
+    pytest.importorskip("ray")
+    path = _sweep(tmp_path, [("segv", "segv"), ("lucky", "wait"), ("good", "none")])
+    proc = _start_ray_batch(tmp_path, path, short_tmp, "--quiet")
+    t0 = time.monotonic()
+    while not list(tmp_path.glob("pid-lucky-*")):
+        assert proc.poll() is None, proc.stderr.read()
+        assert time.monotonic() - t0 < 240
+        time.sleep(0.05)
+    (session,) = short_tmp.glob("tsfnn-ray-*")  # Ray's session folder, this user's alone while it exists
+    assert session.stat().st_mode & 0o777 == 0o700
+    (pid_file,) = tmp_path.glob("pid-lucky-*")
+    os.kill(int(pid_file.name.split("-")[2]), signal.SIGKILL)  # from outside, as the OOM killer does
+    while len(list(tmp_path.glob("pid-lucky-*"))) < 2:  # its second attempt
+        assert proc.poll() is None and time.monotonic() - t0 < 240
+        time.sleep(0.05)
+    (tmp_path / "go").touch()
+    _, err = proc.communicate(timeout=240)
+    assert proc.returncode == 4, err
+    rows = _rows(tmp_path / "out")
+    assert rows["segv"]["status"] == "error" and rows["segv"]["error"].endswith("killed by SIGSEGV (signal 11))")
+    assert rows["lucky"]["status"] == "ok" and rows["good"]["status"] == "ok"
+    assert _runs(tmp_path) == {"segv": 3, "lucky": 2, "good": 1}
+    assert not list(short_tmp.iterdir())  # the session folder removed
+    assert not _processes_naming(str(session))  # and its processes gone
+
+
+@pytest.mark.ray
+@pytest.mark.slow
+def test_an_interrupted_ray_batch_removes_its_session_and_processes(tmp_path, short_tmp):
+    pytest.importorskip("ray")
+    path = _sweep(tmp_path, [("hang", "hang"), ("next", "none")])
+    proc = _start_ray_batch(tmp_path, path, short_tmp)
+    t0 = time.monotonic()
+    while not list(tmp_path.glob("pid-hang-*")):
+        assert proc.poll() is None, proc.stderr.read()
+        assert time.monotonic() - t0 < 240
+        time.sleep(0.05)
+    (session,) = short_tmp.glob("tsfnn-ray-*")
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert time.monotonic() - t0 < 300
+    assert not list(short_tmp.iterdir())
+    assert not _processes_naming(str(session))

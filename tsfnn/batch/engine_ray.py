@@ -5,7 +5,9 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import shutil
 import sys
+import tempfile
 import time
 from collections import deque
 from pathlib import Path
@@ -128,6 +130,11 @@ def _start_local_ray(ray, workers: int | None, modules: list[str] = ()) -> Calla
     root = str(Path(__file__).resolve().parents[2])
     path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
     multi_node = getattr(ray_constants, "ENABLE_RAY_CLUSTER", None)
+    # Ray's session folder (logs, sockets, a copy of each shipped module) inside a folder of this user's alone
+    # (mkdtemp: 0700), not the shared /tmp/ray; Ray makes its own temp folder world-writable (0777, for clusters
+    # shared between users, also after ray.init), so it is one level down, out of others' reach. Removed with the
+    # cluster's processes when the batch ends.
+    temp = tempfile.mkdtemp(prefix="tsfnn-ray-")
     try:
         if multi_node is not None:
             ray_constants.ENABLE_RAY_CLUSTER = False
@@ -136,12 +143,64 @@ def _start_local_ray(ray, workers: int | None, modules: list[str] = ()) -> Calla
             include_dashboard=False,
             logging_level=logging.WARNING,
             log_to_driver=False,
-            runtime_env={"env_vars": {"PYTHONPATH": path}, **({"py_modules": list(modules)} if modules else {})},
+            # TMPDIR: what a worker makes there (the folder of its case process's forkserver, which a Ray worker
+            # killed at shutdown cannot remove) goes with the rest
+            runtime_env={
+                "env_vars": {"PYTHONPATH": path, "TMPDIR": temp},
+                **({"py_modules": list(modules)} if modules else {}),
+            },
+            _temp_dir=os.path.join(temp, "ray"),
         )
+    except BaseException:
+        _stop_local_ray(ray, temp)
+        raise
     finally:
         if multi_node is not None:
             ray_constants.ENABLE_RAY_CLUSTER = multi_node
-    return ray.shutdown
+    return lambda: _stop_local_ray(ray, temp)
+
+
+#: Seconds the processes of a local Ray get to end after ray.shutdown before they are killed.
+_RAY_EXIT_S = 5.0
+
+
+def _stop_local_ray(ray, temp: str) -> None:
+    """Shut the local Ray down, end whatever of it still runs (its agents outlive ray.shutdown for a while), and
+    remove its session folder ``temp``."""
+    try:
+        ray.shutdown()
+    finally:
+        _end_processes_of(temp, _RAY_EXIT_S)
+        shutil.rmtree(temp, ignore_errors=True)
+
+
+def _end_processes_of(temp: str, wait_s: float) -> None:
+    """SIGKILL the processes whose command line names ``temp`` (every process of a Ray started with that
+    ``_temp_dir`` does), after ``wait_s`` for them to end by themselves. Linux (/proc); elsewhere nothing."""
+    import signal
+
+    proc = Path("/proc")
+    if not proc.is_dir():
+        return
+    needle = temp.encode()
+
+    def left() -> list[int]:
+        pids = []
+        for p in proc.iterdir():
+            if p.name.isdigit() and int(p.name) != os.getpid():
+                try:
+                    if needle in (p / "cmdline").read_bytes():
+                        pids.append(int(p.name))
+                except OSError:  # gone meanwhile, or not ours to read
+                    pass
+        return pids
+
+    deadline = time.monotonic() + wait_s
+    while (pids := left()) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    for pid in pids:
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
 
 
 #: Seconds a TCP connection to a Ray address may take before the address counts as unreachable.
