@@ -69,11 +69,21 @@ class Crash:
 """
 
 
-def _sweep(tmp_path: Path, cases: list[tuple[str, str]], duration_s: float = 0.3, extra: str = "") -> Path:
-    """A sweep of the Crash controller: one case per (tag, how); its module and log beside it."""
-    (tmp_path / "crash.py").write_text(CRASH)
+def _sweep(
+    tmp_path: Path, cases: list[tuple[str, str]], duration_s: float = 0.3, extra: str = "", package: bool = False
+) -> Path:
+    """A sweep of the Crash controller: one case per (tag, how); its module (or with ``package`` the package
+    crashpkg, with a secret beside its code) and log beside it."""
+    module = "crash"
+    if package:
+        module = "crashpkg"
+        (tmp_path / module).mkdir()
+        (tmp_path / module / "__init__.py").write_text(CRASH)
+        (tmp_path / module / ".env").write_text("TOKEN=secret\n")
+    else:
+        (tmp_path / "crash.py").write_text(CRASH)
     (tmp_path / "base.toml").write_text(
-        f'[sim]\nduration = {duration_s}\n[controller]\ntype = "crash:Crash"\nfolder = "{tmp_path}"\n'
+        f'[sim]\nduration = {duration_s}\n[controller]\ntype = "{module}:Crash"\nfolder = "{tmp_path}"\n'
     )
     body = 'base = "base.toml"\n' + extra + "\n"
     for tag, how in cases:
@@ -108,6 +118,26 @@ def _tsfnn(*args, cwd=ROOT, timeout=120, **kw):
         timeout=timeout,
         **kw,
     )
+
+
+@pytest.fixture
+def spawn():
+    """subprocess.Popen, and each process still running at the test's end stopped (SIGTERM: a batch tidies up)."""
+    procs = []
+
+    def start(*args, **kw):
+        procs.append(subprocess.Popen(*args, **kw))
+        return procs[-1]
+
+    yield start
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
 
 
 def _alive(pid: int) -> bool:
@@ -206,11 +236,11 @@ def test_case_timeout_ends_a_compute_that_never_returns(tmp_path):
     assert result.exit_code == 4
 
 
-def test_an_interrupt_ends_a_running_case_now(tmp_path):
+def test_an_interrupt_ends_a_running_case_now(tmp_path, spawn):
     """Ctrl-C's cleanup ends the worker that runs a case (here one that never returns) rather than waiting."""
     path = _sweep(tmp_path, [("hang", "hang"), ("next", "none")])
     env = dict(os.environ, PYTHONPATH=str(ROOT), TSFNN_NUMBA="0")
-    proc = subprocess.Popen(
+    proc = spawn(
         [sys.executable, "-m", "tsfnn.cli", "batch", str(path), "--out", str(tmp_path / "out"), "--workers", "1"],
         env=env,
         stderr=subprocess.PIPE,
@@ -301,12 +331,12 @@ def test_tsfnn_run_names_a_reset_s_system_exit_exit_3(tmp_path):
     assert "the controller raised SystemExit: 3 before the first step" in r.stderr
 
 
-def test_only_a_real_ctrl_c_is_exit_130_for_tsfnn_run(tmp_path):
+def test_only_a_real_ctrl_c_is_exit_130_for_tsfnn_run(tmp_path, spawn):
     (tmp_path / "crash.py").write_text(CRASH)
     exp = tmp_path / "exp.toml"
     exp.write_text(f'[sim]\nduration = 0.3\n[controller]\ntype = "crash:Crash"\nhow = "hang"\nfolder = "{tmp_path}"\n')
     env = dict(os.environ, PYTHONPATH=str(ROOT), TSFNN_NUMBA="0")
-    proc = subprocess.Popen(
+    proc = spawn(
         [sys.executable, "-m", "tsfnn.cli", "run", str(exp), "--out", str(tmp_path / "run"), "--quiet"],
         env=env,
         stderr=subprocess.PIPE,
@@ -488,13 +518,13 @@ with folder_lock(sys.argv[1]):
 """
 
 
-def test_a_folder_written_by_another_process_is_refused_with_its_holder(tmp_path):
+def test_a_folder_written_by_another_process_is_refused_with_its_holder(tmp_path, spawn):
     import socket
 
     path = _sweep(tmp_path, [("good", "none")])
     out = tmp_path / "out"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    holder = subprocess.Popen([sys.executable, "-c", _HOLDER, str(out)], env=env, stdout=subprocess.PIPE, text=True)
+    holder = spawn([sys.executable, "-c", _HOLDER, str(out)], env=env, stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline() == "held\n"
         who = f"pid {holder.pid} on {socket.gethostname()}"
@@ -511,11 +541,11 @@ def test_a_folder_written_by_another_process_is_refused_with_its_holder(tmp_path
     assert run_batch(load_sweep(path), out, progress=False).exit_code == 0
 
 
-def test_a_second_resume_of_a_running_batch_is_refused_and_each_case_runs_once(tmp_path):
+def test_a_second_resume_of_a_running_batch_is_refused_and_each_case_runs_once(tmp_path, spawn):
     path = _sweep(tmp_path, [("slow", "wait"), ("good", "none")])
     out = tmp_path / "out"
     env = dict(os.environ, PYTHONPATH=str(ROOT), TSFNN_NUMBA="0")
-    first = subprocess.Popen(
+    first = spawn(
         [sys.executable, "-m", "tsfnn.cli", "batch", str(path), "--out", str(out), "--workers", "2", "--quiet"],
         env=env,
         stderr=subprocess.PIPE,
@@ -549,10 +579,10 @@ def _processes_naming(text: str) -> list[int]:
     return pids
 
 
-def _start_ray_batch(tmp_path: Path, path: Path, temp: Path, *extra) -> subprocess.Popen:
+def _start_ray_batch(spawn, tmp_path: Path, path: Path, temp: Path, *extra) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(ROOT), TSFNN_NUMBA="0", TMPDIR=str(temp))
     args = ["batch", str(path), "--out", str(tmp_path / "out"), "--engine", "ray", "--workers", "2", *extra]
-    return subprocess.Popen(
+    return spawn(
         [sys.executable, "-m", "tsfnn.cli", *args],
         env=env,
         stderr=subprocess.PIPE,
@@ -574,10 +604,10 @@ def short_tmp():
 
 @pytest.mark.ray
 @pytest.mark.slow
-def test_on_ray_a_dead_case_process_costs_only_its_case_and_ray_leaves_nothing(tmp_path, short_tmp):
+def test_on_ray_a_dead_case_process_costs_only_its_case_and_ray_leaves_nothing(tmp_path, short_tmp, spawn):
     pytest.importorskip("ray")
-    path = _sweep(tmp_path, [("segv", "segv"), ("lucky", "wait"), ("good", "none")])
-    proc = _start_ray_batch(tmp_path, path, short_tmp, "--quiet")
+    path = _sweep(tmp_path, [("segv", "segv"), ("lucky", "wait"), ("good", "none")], package=True)
+    proc = _start_ray_batch(spawn, tmp_path, path, short_tmp, "--quiet")
     t0 = time.monotonic()
     while not list(tmp_path.glob("pid-lucky-*")):
         assert proc.poll() is None, proc.stderr.read()
@@ -593,6 +623,8 @@ def test_on_ray_a_dead_case_process_costs_only_its_case_and_ray_leaves_nothing(t
     (tmp_path / "go").touch()
     _, err = proc.communicate(timeout=240)
     assert proc.returncode == 4, err
+    assert "tsfnn: shipping to the Ray workers crashpkg/__init__.py (1 file, " in err
+    assert "not shipped: crashpkg/.env" in err
     rows = _rows(tmp_path / "out")
     assert rows["segv"]["status"] == "error" and rows["segv"]["error"].endswith("killed by SIGSEGV (signal 11))")
     assert rows["lucky"]["status"] == "ok" and rows["good"]["status"] == "ok"
@@ -603,10 +635,10 @@ def test_on_ray_a_dead_case_process_costs_only_its_case_and_ray_leaves_nothing(t
 
 @pytest.mark.ray
 @pytest.mark.slow
-def test_an_interrupted_ray_batch_removes_its_session_and_processes(tmp_path, short_tmp):
+def test_an_interrupted_ray_batch_removes_its_session_and_processes(tmp_path, short_tmp, spawn):
     pytest.importorskip("ray")
     path = _sweep(tmp_path, [("hang", "hang"), ("next", "none")])
-    proc = _start_ray_batch(tmp_path, path, short_tmp)
+    proc = _start_ray_batch(spawn, tmp_path, path, short_tmp)
     t0 = time.monotonic()
     while not list(tmp_path.glob("pid-hang-*")):
         assert proc.poll() is None, proc.stderr.read()
@@ -619,3 +651,84 @@ def test_an_interrupted_ray_batch_removes_its_session_and_processes(tmp_path, sh
     assert time.monotonic() - t0 < 300
     assert not list(short_tmp.iterdir())
     assert not _processes_naming(str(session))
+
+
+def test_only_a_packages_python_files_are_shipped_to_ray(tmp_path, capsys):
+    from tsfnn.batch.engine_ray import SHIP_MAX_BYTES, _python_files_of
+
+    pkg = tmp_path / "mypkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / ".git").mkdir()
+    (pkg / "__pycache__").mkdir()
+    for name, text in {
+        "__init__.py": "from .laws import Law\n",
+        "laws.py": "class Law: pass\n",
+        "sub/more.py": "X = 1\n",
+        ".env": "TOKEN=secret\n",
+        ".git/config": "[remote]\nurl = https://user:token@example.com\n",
+        ".hidden.py": "SECRET = 1\n",
+        "notes.txt": "private notes\n",
+        "__pycache__/laws.cpython-311.pyc": "",
+    }.items():
+        (pkg / name).write_text(text)
+    (pkg / "data.bin").write_bytes(b"\0" * 3_000_000)
+    (pkg / "big.py").write_text("#" * (SHIP_MAX_BYTES + 1))
+    (pkg / "link.py").symlink_to(tmp_path / "elsewhere.py")
+    (tmp_path / "elsewhere.py").write_text("OUTSIDE = 1\n")
+    module = tmp_path / "single.py"
+    module.write_text("class C: pass\n")
+    staging = tmp_path / "staging"
+    staging.mkdir()
+    out = _python_files_of([str(pkg), str(module)], staging)
+    assert out == [str(staging / "mypkg"), str(module)]
+    copied = sorted(str(p.relative_to(staging)) for p in staging.rglob("*") if p.is_file())
+    assert copied == ["mypkg/__init__.py", "mypkg/laws.py", "mypkg/sub/more.py"]
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith(
+        "tsfnn: shipping to the Ray workers mypkg/__init__.py, mypkg/laws.py, mypkg/sub/more.py, single.py (4 files,"
+    )
+    for name in (
+        "mypkg/.git/",
+        "mypkg/.env",
+        "mypkg/.hidden.py",
+        "mypkg/notes.txt",
+        "mypkg/data.bin",
+        "mypkg/big.py",
+        "mypkg/link.py",
+    ):
+        assert name in line.split("; not shipped: ")[1]
+
+
+_LOOPBACK_HEAD = """
+import sys, ray
+ray.init(num_cpus=1, include_dashboard=False)  # multi-node support off (the environment): loopback only
+print(ray.get_runtime_context().gcs_address, flush=True)
+sys.stdin.read()  # until the test closes stdin
+ray.shutdown()
+"""
+
+
+@pytest.mark.ray
+@pytest.mark.slow
+def test_a_cluster_on_loopback_only_can_be_joined(tmp_path):
+    pytest.importorskip("ray")
+    path = _sweep(tmp_path, [("good", "none")])
+    env = dict(os.environ, PYTHONPATH=str(ROOT), RAY_AUTH_MODE="token", RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER="0")
+    head = subprocess.Popen(
+        [sys.executable, "-c", _LOOPBACK_HEAD],
+        cwd=tmp_path,
+        env=env,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=open(tmp_path / "head.err", "w"),
+        text=True,
+    )
+    try:
+        address = head.stdout.readline().strip()
+        assert address.startswith("127.0.0.1:"), (tmp_path / "head.err").read_text()  # it listens on loopback
+        r = _tsfnn("batch", path, "--out", tmp_path / "out", "--engine", "ray", "--address", address, timeout=300)
+        assert r.returncode == 0, r.stderr
+        assert _rows(tmp_path / "out")["good"]["status"] == "ok"
+    finally:
+        head.stdin.close()
+        head.wait(timeout=60)

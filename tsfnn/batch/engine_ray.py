@@ -75,19 +75,27 @@ def ray_session(workers: int | None, address: str | None, modules: list[str] = (
     a wrong one), is a ConfigError naming --address: first a TCP probe of the address (ray.init retries a refused
     port for many minutes), then ray.init itself.
     """
+    with tempfile.TemporaryDirectory(prefix="tsfnn-ship-") as staging:
+        with _ray_session(workers, address, _python_files_of(modules, Path(staging))) as ray:
+            yield ray
+
+
+@contextlib.contextmanager
+def _ray_session(workers: int | None, address: str | None, modules: list[str]) -> Iterator[Any]:
     if address:
         ray = _import_ray()
         if ray.is_initialized():
             yield ray
             return
-        _probe_ray_address(address)
+        loopback_only = _probe_ray_address(address)
         try:
-            ray.init(
-                address=address,
-                logging_level=logging.WARNING,
-                log_to_driver=False,
-                runtime_env={"py_modules": list(modules)} if modules else None,
-            )
+            with _single_node() if loopback_only else contextlib.nullcontext():
+                ray.init(
+                    address=address,
+                    logging_level=logging.WARNING,
+                    log_to_driver=False,
+                    runtime_env={"py_modules": list(modules)} if modules else None,
+                )
         except (ConnectionError, RuntimeError, ValueError) as err:  # unreachable, not Ray, refused: one line
             try:
                 ray.shutdown()  # whatever a failed init left behind
@@ -113,6 +121,66 @@ def ray_session(workers: int | None, address: str | None, modules: list[str] = (
         stop()
 
 
+#: The largest file shipped with a controller's package, bytes: a bigger one is data, not the controller's code.
+SHIP_MAX_BYTES = 1_000_000
+
+
+def _python_files_of(modules, into: Path) -> list[str]:
+    """What Ray ships for ``modules`` (:func:`tsfnn.controllers.shipped_modules`): a module file as it is; of a
+    package folder, a copy in ``into`` of its Python files alone, never a dotfile or anything under a dot-folder
+    (``.env``, ``.git``), ``__pycache__``, a symbolic link, another file (data, notes) or one over
+    :data:`SHIP_MAX_BYTES`. Says on stderr, in one line, what it ships and what it leaves out."""
+    shipped: list[str] = []
+    left: list[str] = []
+    size = 0
+    out = []
+    for module in modules:
+        src = Path(module)
+        if not src.is_dir():
+            out.append(module)
+            shipped.append(src.name)
+            size += src.stat().st_size
+            continue
+        dest = into / src.name
+        for folder, dirs, files in os.walk(src):
+            rel = Path(folder).relative_to(src)
+            for d in sorted(dirs):
+                if d.startswith(".") or d == "__pycache__" or (Path(folder) / d).is_symlink():
+                    left.append(f"{src.name}/{(rel / d).as_posix()}/")
+            dirs[:] = [d for d in dirs if not (d.startswith(".") or d == "__pycache__")]
+            for name in sorted(files):
+                f = Path(folder) / name
+                label = f"{src.name}/{(rel / name).as_posix()}"
+                if (
+                    name.startswith(".")
+                    or not name.endswith(".py")
+                    or f.is_symlink()
+                    or f.stat().st_size > SHIP_MAX_BYTES
+                ):
+                    left.append(label)
+                    continue
+                (dest / rel).mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(f, dest / rel / name)
+                shipped.append(label)
+                size += f.stat().st_size
+        dest.mkdir(parents=True, exist_ok=True)
+        out.append(str(dest))
+    if shipped:
+        line = f"tsfnn: shipping to the Ray workers {_listed(shipped)} ({_count(shipped)}, {size / 1e3:.3g} kB)"
+        if left:
+            line += f"; not shipped: {_listed(left)}"
+        print(line, file=sys.stderr, flush=True)
+    return out
+
+
+def _count(names: list[str]) -> str:
+    return "1 file" if len(names) == 1 else f"{len(names)} files"
+
+
+def _listed(names: list[str], most: int = 20) -> str:
+    return ", ".join(names[:most]) + (f" and {len(names) - most} more" if len(names) > most else "")
+
+
 def _start_local_ray(ray, workers: int | None, modules: list[str] = ()) -> Callable[[], None]:
     """Start a Ray of ``workers`` CPUs (default: all) on this machine for one batch; returns the function stopping it.
 
@@ -124,40 +192,49 @@ def _start_local_ray(ray, workers: int | None, modules: list[str] = ()) -> Calla
     node. Measured with Ray 2.61 (``ss -ltnp``): GCS, raylet, workers and agents on 127.0.0.1 with it, the GCS,
     raylet and workers on every interface without it (docs/reliability.md).
     """
-    from ray._private import ray_constants
-
     # A local Ray: its workers find this very tsfnn, installed or not (a checkout run from its folder).
     root = str(Path(__file__).resolve().parents[2])
     path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
-    multi_node = getattr(ray_constants, "ENABLE_RAY_CLUSTER", None)
     # Ray's session folder (logs, sockets, a copy of each shipped module) inside a folder of this user's alone
     # (mkdtemp: 0700), not the shared /tmp/ray; Ray makes its own temp folder world-writable (0777, for clusters
     # shared between users, also after ray.init), so it is one level down, out of others' reach. Removed with the
     # cluster's processes when the batch ends.
     temp = tempfile.mkdtemp(prefix="tsfnn-ray-")
     try:
-        if multi_node is not None:
-            ray_constants.ENABLE_RAY_CLUSTER = False
-        ray.init(
-            num_cpus=workers or os.cpu_count() or 1,
-            include_dashboard=False,
-            logging_level=logging.WARNING,
-            log_to_driver=False,
-            # TMPDIR: what a worker makes there (the folder of its case process's forkserver, which a Ray worker
-            # killed at shutdown cannot remove) goes with the rest
-            runtime_env={
-                "env_vars": {"PYTHONPATH": path, "TMPDIR": temp},
-                **({"py_modules": list(modules)} if modules else {}),
-            },
-            _temp_dir=os.path.join(temp, "ray"),
-        )
+        with _single_node():
+            ray.init(
+                num_cpus=workers or os.cpu_count() or 1,
+                include_dashboard=False,
+                logging_level=logging.WARNING,
+                log_to_driver=False,
+                # TMPDIR: what a worker makes there (the folder of its case process's forkserver, which a Ray worker
+                # killed at shutdown cannot remove) goes with the rest
+                runtime_env={
+                    "env_vars": {"PYTHONPATH": path, "TMPDIR": temp},
+                    **({"py_modules": list(modules)} if modules else {}),
+                },
+                _temp_dir=os.path.join(temp, "ray"),
+            )
     except BaseException:
         _stop_local_ray(ray, temp)
         raise
+    return lambda: _stop_local_ray(ray, temp)
+
+
+@contextlib.contextmanager
+def _single_node() -> Iterator[None]:
+    """Ray's multi-node support off while ray.init runs: a loopback address stays loopback (see
+    :func:`_start_local_ray`)."""
+    from ray._private import ray_constants
+
+    multi_node = getattr(ray_constants, "ENABLE_RAY_CLUSTER", None)
+    try:
+        if multi_node is not None:
+            ray_constants.ENABLE_RAY_CLUSTER = False
+        yield
     finally:
         if multi_node is not None:
             ray_constants.ENABLE_RAY_CLUSTER = multi_node
-    return lambda: _stop_local_ray(ray, temp)
 
 
 #: Seconds the processes of a local Ray get to end after ray.shutdown before they are killed.
@@ -207,24 +284,31 @@ def _end_processes_of(temp: str, wait_s: float) -> None:
 _ADDRESS_PROBE_TIMEOUT_S = 5.0
 
 
-def _probe_ray_address(address: str) -> None:
-    """ConfigError("--address") when nothing accepts a TCP connection at the host and port ray.init would use.
+def _probe_ray_address(address: str) -> bool:
+    """ConfigError("--address") when nothing accepts a TCP connection at the host and port ray.init would use;
+    returns whether the cluster is reachable on loopback only (see below).
 
     ray.init answers a refused or unreachable port only after its 20 attempts of about 40 s each (Ray 2.61: still
     retrying 127.0.0.1:1 after 5 minutes); this answers in at most ``_ADDRESS_PROBE_TIMEOUT_S``. Addresses it
     cannot read ("auto", "local", other schemes) are left to ray.init.
+
+    ray.init turns a loopback host (127.0.0.1, localhost, ::1) into this node's network address, which a cluster
+    listening on loopback only (as the local Ray tsfnn starts does) does not answer; such an address is tried as
+    given too, and when only that answers the result is True: ray.init must then join with Ray's multi-node
+    support off (:func:`_single_node`), which keeps loopback as it is.
     """
     import socket
 
     target = address
+    given = None  # the loopback host:port as written, when ray.init would rewrite it
     if "://" in address:
         scheme, _, target = address.partition("://")
         if scheme != "ray":  # a Ray Client address is host:port as given; others are not ours to read
-            return
+            return False
         target = target.split("/", 1)[0]
     else:
         try:  # the host:port ray.init connects to (it replaces localhost by this node's address)
-            from ray._private.services import canonicalize_bootstrap_address
+            from ray._private.services import canonicalize_bootstrap_address, is_localhost, parse_address
         except ImportError:
             pass
         else:
@@ -235,22 +319,36 @@ def _probe_ray_address(address: str) -> None:
                     "--address", f"cannot connect to a Ray cluster at {address!r}: {_one_line(err)}"
                 ) from None
             except Exception:  # noqa: BLE001 - "auto" without a cluster and the like: ray.init says it better
-                return
+                return False
             if target is None:  # "local" (or "auto" naming none): ray.init starts a Ray here
-                return
+                return False
+            parsed = parse_address(address)
+            if parsed is not None and is_localhost(parsed[0]):
+                given = f"{parsed[0]}:{parsed[1]}"
+    failure = _connect_error(target, socket)
+    if failure is None:
+        return False
+    if given is not None and given != target and _connect_error(given, socket) is None:
+        return True
+    if failure:
+        raise ConfigError("--address", f"cannot connect to a Ray cluster at {address!r}: {failure}") from None
+    return False
+
+
+def _connect_error(target: str, socket) -> str | None:
+    """None when ``host:port`` accepts a TCP connection; else why not ("" when it is not host:port at all)."""
     host, _, port = target.rpartition(":")
     host = host.strip("[]")
     if not host or not port.isdigit() or not 0 < int(port) < 65536:
-        return  # not host:port; ray.init gives its own error
+        return ""  # not host:port; ray.init gives its own error
     try:
         socket.create_connection((host, int(port)), timeout=_ADDRESS_PROBE_TIMEOUT_S).close()
     except OSError as err:
         reason = (
             "timed out" if isinstance(err, TimeoutError) else (err.strerror or _one_line(err) or type(err).__name__)
         )
-        raise ConfigError(
-            "--address", f"cannot connect to a Ray cluster at {address!r}: {host}:{port}: {reason}"
-        ) from None
+        return f"{host}:{port}: {reason}"
+    return None
 
 
 #: This Ray worker's case process (engine_local._Worker), kept from one task to the next (a Ray worker runs one
