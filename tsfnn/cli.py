@@ -106,6 +106,7 @@ def _parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="tabulate and plot a batch folder", epilog=_exit_codes())
     rep.add_argument("dir", help="batch folder (with results.parquet)")
     rep.add_argument("--max-rate", type=_rate, default=None, metavar="HZ", help=_MAX_RATE_HELP)
+    rep.add_argument("--trust", action="store_true", help=_TRUST_HELP)
 
     ch = sub.add_parser(
         "check", help="judge the claims of a claims file on its sweep's cases (docs/claims.md)", epilog=_exit_codes()
@@ -125,6 +126,7 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--out", required=True, metavar="FILE.rrd", help="the comparison recording to write")
     c.add_argument("--max-rate", type=_rate, default=None, metavar="HZ", help=_MAX_RATE_HELP)
     c.add_argument("--open", action="store_true", help="open the viewer on it when written")
+    c.add_argument("--trust", action="store_true", help=_TRUST_HELP)
 
     v = sub.add_parser("view", help="open the rerun viewer on a recording", epilog=_exit_codes())
     v.add_argument(
@@ -132,9 +134,16 @@ def _parser() -> argparse.ArgumentParser:
         nargs="+",
         help="run folder, batch folder (its comparison.rrd), .rrd file, or several run folders (compared)",
     )
+    v.add_argument("--trust", action="store_true", help=_TRUST_HELP)
     return p
 
 
+_TRUST_HELP = (
+    "import the controller modules the folders name (config.resolved.toml, the case files) and validate their "
+    "parameters with them, as a re-run would; importing a module runs its code, so only for folders whose code "
+    "you trust. Without it the folders are read as data only (labels, signals, figures from their files) and "
+    "the outputs are the same"
+)
 _MAX_RATE_HELP = (
     "at most HZ rows per second of each case in the comparison (held signals sampled there too); "
     "default every row. The run's own recording keeps every row"
@@ -264,7 +273,7 @@ def _cmd_batch(args) -> int:
 def _cmd_report(args) -> int:
     from .report import write_report
 
-    path = write_report(args.dir, max_rate_hz=args.max_rate)
+    path = write_report(args.dir, max_rate_hz=args.max_rate, trust=args.trust)
     print(f"wrote {path}", file=sys.stderr)
     return EXIT_OK
 
@@ -308,7 +317,7 @@ def _cmd_compare(args) -> int:
         if (folder / "run.json").is_file() or (folder / "sweep.resolved.toml").is_file():
             raise ConfigError("--out", f"{out} is inside the run or batch folder {folder}; write it elsewhere")
     _check_out_dir(str(out.parent))
-    cases = run_folder_cases(args.runs)
+    cases = run_folder_cases(args.runs, trust=args.trust)
     write_comparison(cases, out, max_rate_hz=args.max_rate)
     print(f"wrote {out}: " + "; ".join(f"{c.label} ({c.source})" for c in cases), file=sys.stderr)
     if args.open:
@@ -316,12 +325,12 @@ def _cmd_compare(args) -> int:
     return EXIT_OK
 
 
-def _view_several(paths: list[str]) -> int:
+def _view_several(paths: list[str], trust: bool = False) -> int:
     """Several run folders: their comparison, written to a temporary file that lives while the viewer is open."""
     from .comparison import run_folder_cases, write_comparison
     from .recording import _has_display
 
-    cases = run_folder_cases(paths)  # bad input first, a missing display second, then the work
+    cases = run_folder_cases(paths, trust=trust)  # bad input first, a missing display second, then the work
     if not _has_display():
         print(
             "tsfnn: no display here (neither DISPLAY nor WAYLAND_DISPLAY is set), so the rerun viewer cannot open; "
@@ -348,7 +357,7 @@ def _cmd_view(args) -> int:
     from .comparison import COMPARISON_FILE
 
     if len(args.path) > 1:
-        return _view_several(args.path)
+        return _view_several(args.path, args.trust)
     path = Path(args.path[0])
     rrd = path / "recording.rrd" if path.is_dir() else path
     if path.is_dir() and not rrd.is_file() and ((path / "results.parquet").is_file() or (path / "cases").is_dir()):

@@ -40,6 +40,7 @@ __all__ = [
     "CaseRun",
     "COMPARISON_FILE",
     "batch_cases",
+    "folder_config",
     "run_folder_cases",
     "write_comparison",
     "write_batch_comparison",
@@ -142,11 +143,26 @@ def _config_events(config) -> list[tuple[float, str]]:
     return sorted(make_road(config.road).events() + [(f.time, fault_label(f.factors)) for f in config.faults])
 
 
-def batch_cases(out_dir: str | Path) -> tuple[list[CaseRun], list[str]]:
-    """The cases of a batch folder that kept their trajectory (``cases/<id>/trajectory.parquet``), labelled and
-    coloured, in the order of the results table; and a note for each finished case left out (nothing kept)."""
+def folder_config(mapping: dict, prov: Any, base_dirs: tuple[Path, ...], trust: bool):
+    """The experiment of a run or batch folder's file (``config.resolved.toml``, a case file's ``config``).
+
+    Without ``trust`` nothing it names is imported: a controller from outside tsfnn is kept as data (its type and
+    parameters as written), since the folder may come from someone else and importing a module runs it. With
+    ``trust`` the module is imported as a re-run would (from ``sys.path``, else ``base_dirs``, else the folder of
+    the recorded ``provenance.controller_module``) and the parameters are validated by it.
+    """
     from .config import experiment_from_mapping
 
+    if trust and isinstance(prov, dict):
+        mapping = {**mapping, "provenance": prov}
+    return experiment_from_mapping(mapping, base_dirs=base_dirs, trust=trust)
+
+
+def batch_cases(out_dir: str | Path, *, trust: bool = False) -> tuple[list[CaseRun], list[str]]:
+    """The cases of a batch folder that kept their trajectory (``cases/<id>/trajectory.parquet``), labelled and
+    coloured, in the order of the results table; and a note for each finished case left out (nothing kept).
+
+    Read as data: no module the case files name is imported unless ``trust`` (:func:`folder_config`)."""
     out_dir = Path(out_dir)
     cases_dir = out_dir / "cases"
     records = []
@@ -182,8 +198,7 @@ def batch_cases(out_dir: str | Path) -> tuple[list[CaseRun], list[str]]:
     colours = case_colours(len(kept))
     out = []
     for r, label, colour in zip(kept, names, colours):
-        prov = r.get("provenance")  # the worker's: its controller_module finds an import-path controller
-        config = experiment_from_mapping({**r["config"], "provenance": prov} if prov else r["config"])
+        config = folder_config(r["config"], r.get("provenance"), (), trust)
         traj = _trajectory(
             cases_dir / r["case_id"], config, _config_events(config), r.get("status", "ok"), r.get("error")
         )
@@ -191,10 +206,10 @@ def batch_cases(out_dir: str | Path) -> tuple[list[CaseRun], list[str]]:
     return out, notes
 
 
-def run_folder_cases(folders: list[str | Path]) -> list[CaseRun]:
+def run_folder_cases(folders: list[str | Path], *, trust: bool = False) -> list[CaseRun]:
     """Run folders (``tsfnn run`` output) as cases: labels from what differs between their resolved configurations,
-    else the folder names. A folder that is not a run folder is a :class:`ConfigError` naming it."""
-    from .config import experiment_from_mapping
+    else the folder names. A folder that is not a run folder is a :class:`ConfigError` naming it. Read as data: no
+    module a folder names is imported unless ``trust`` (:func:`folder_config`)."""
 
     items = []
     for d in folders:
@@ -205,7 +220,7 @@ def run_folder_cases(folders: list[str | Path]) -> list[CaseRun]:
             mapping = tomllib.loads((d / "config.resolved.toml").read_text())
         except (OSError, tomllib.TOMLDecodeError) as err:
             raise ConfigError("RUN_DIR", f"{d}/config.resolved.toml: {err}") from None
-        prov = mapping.pop("provenance", None)  # not a label; its controller_module finds an import-path controller
+        prov = mapping.pop("provenance", None)  # not a label
         status = {}
         if (d / "run.json").is_file():
             try:
@@ -219,7 +234,7 @@ def run_folder_cases(folders: list[str | Path]) -> list[CaseRun]:
     names = _unique(case_labels([m for _, m, *_ in items]) or dirs, [str(p) for p, *_ in items])
     out = []
     for (d, mapping, status, prov), label, colour in zip(items, names, case_colours(len(items))):
-        config = experiment_from_mapping({**mapping, "provenance": prov} if prov else mapping, base_dirs=(d,))
+        config = folder_config(mapping, prov, (d,), trust)
         if "events" in status:
             events = [(float(e["time_s"]), e["label"]) for e in status["events"]]
         else:
@@ -511,13 +526,13 @@ def _log_events_once(rec, cases: list[CaseRun]) -> None:
 
 
 def write_batch_comparison(
-    out_dir: str | Path, *, max_rate_hz: float | None = None, read=None
+    out_dir: str | Path, *, max_rate_hz: float | None = None, read=None, trust: bool = False
 ) -> tuple[Path | None, list[CaseRun], list[str]]:
     """``DIR/comparison.rrd`` of a batch folder when two or more cases kept their trajectories: (its path or None,
     the cases compared, the notes on cases left out). With fewer, an earlier comparison.rrd is removed (it would
     show cases that are no longer the batch's). ``read``: :func:`batch_cases`'s result, when the caller has it."""
     out_dir = Path(out_dir)
-    cases, notes = read if read is not None else batch_cases(out_dir)
+    cases, notes = read if read is not None else batch_cases(out_dir, trust=trust)
     if len(cases) < 2:
         (out_dir / COMPARISON_FILE).unlink(missing_ok=True)
         return None, cases, notes

@@ -594,7 +594,9 @@ def changed_controller_source(path: str | Path, config: ExperimentConfig) -> str
     )
 
 
-def experiment_from_mapping(data: dict[str, Any], *, base_dirs: tuple[Path, ...] = ()) -> ExperimentConfig:
+def experiment_from_mapping(
+    data: dict[str, Any], *, base_dirs: tuple[Path, ...] = (), trust: bool = True
+) -> ExperimentConfig:
     """Build and validate a whole experiment from a parsed TOML mapping.
 
     A ``[provenance]`` table (what :mod:`tsfnn.runfolder` writes into ``config.resolved.toml``: versions, commit,
@@ -605,6 +607,9 @@ def experiment_from_mapping(data: dict[str, Any], *, base_dirs: tuple[Path, ...]
 
     ``base_dirs``: the folders of the files it came from, where an import-path controller's module is looked for
     after ``sys.path`` (:mod:`tsfnn.controllers`).
+
+    ``trust=False``: the mapping was read from a folder (report, compare, view), whose controller module is not
+    imported; a controller from outside tsfnn is then kept as data (``controller_config_from_mapping``).
     """
     from .controllers import controller_config_from_mapping, module_root
     from .road import road_config_from_mapping
@@ -615,7 +620,7 @@ def experiment_from_mapping(data: dict[str, Any], *, base_dirs: tuple[Path, ...]
     prov = data.pop(PROVENANCE, None)
     module_file = prov.get("controller_module") if isinstance(prov, dict) else None
     type_name = data["controller"].get("type") if isinstance(data.get("controller"), dict) else None
-    if isinstance(module_file, str) and isinstance(type_name, str) and ":" in type_name:
+    if trust and isinstance(module_file, str) and isinstance(type_name, str) and ":" in type_name:
         base_dirs = (*base_dirs, module_root(type_name, module_file))
     known = [f.name for f in dataclasses.fields(ExperimentConfig)]
     for key in data:
@@ -642,7 +647,9 @@ def experiment_from_mapping(data: dict[str, Any], *, base_dirs: tuple[Path, ...]
     if "faults" in data:
         kwargs["faults"] = coerce(data["faults"], tuple[FaultConfig, ...], "faults")
     if "controller" in data:
-        kwargs["controller"] = controller_config_from_mapping(data["controller"], "controller", base_dirs=base_dirs)
+        kwargs["controller"] = controller_config_from_mapping(
+            data["controller"], "controller", base_dirs=base_dirs, trust=trust
+        )
     return from_mapping(ExperimentConfig, kwargs)
 
 

@@ -297,16 +297,20 @@ def _hashable(v: Any) -> Any:
     return tuple(v) if isinstance(v, list) else v
 
 
-def write_report(out_dir: str | Path, *, max_rate_hz: float | None = None) -> Path:
+def write_report(out_dir: str | Path, *, max_rate_hz: float | None = None, trust: bool = False) -> Path:
     """Write ``DIR/report.md``, the plots under ``DIR/report/`` and ``DIR/comparison.rrd`` (at most
-    ``max_rate_hz`` rows per second of each case; None: every row); returns the path of ``report.md``."""
+    ``max_rate_hz`` rows per second of each case; None: every row); returns the path of ``report.md``.
+
+    The folder is read as data: no module its case files name is imported unless ``trust``
+    (:func:`tsfnn.comparison.folder_config`)."""
     out_dir = Path(out_dir)
     if not out_dir.is_dir():
         raise ConfigError("DIR", f"{out_dir} is not a folder")
     s = summarise(out_dir)
     from .comparison import batch_cases, write_batch_comparison
 
-    kept_cases = batch_cases(out_dir)  # every kept file read before anything is written (a broken one: one line)
+    # every kept file read before anything is written (a broken one: one line)
+    kept_cases = batch_cases(out_dir, trust=trust)
     # the report's folder is this function's output alone: an earlier report's plots of keys no longer swept go
     shutil.rmtree(out_dir / "report", ignore_errors=True)
     rows, swept, metrics = s["rows"], s["swept"], s["metric_keys"]
@@ -424,7 +428,7 @@ def write_report(out_dir: str | Path, *, max_rate_hz: float | None = None) -> Pa
     if not figures:
         lines.append("No finished case to plot.")
     rrd, kept, notes = write_batch_comparison(out_dir, max_rate_hz=max_rate_hz, read=kept_cases)
-    compared = _comparisons(out_dir, combos, swept, s["seed_keys"], {c.case_id: c.color for c in kept})
+    compared = _comparisons(out_dir, combos, swept, s["seed_keys"], {c.case_id: c.color for c in kept}, trust)
     if compared:
         lines += ["", "## Side by side (kept trajectories)", ""]
         for title, paths in compared:
@@ -432,7 +436,7 @@ def write_report(out_dir: str | Path, *, max_rate_hz: float | None = None) -> Pa
             lines += [f"![{p.stem}]({p.relative_to(out_dir).as_posix()})" for p in paths]
             lines.append("")
     lines += _kept_section(out_dir, rrd, kept, notes, max_rate_hz)
-    lines += _frequency_section(out_dir, s["groups"])
+    lines += _frequency_section(out_dir, s["groups"], trust)
     report = out_dir / "report.md"
     atomic_write_text(report, "\n".join(lines).rstrip() + "\n")
     return report
@@ -680,6 +684,7 @@ def _comparisons(
     swept: list[str],
     seed_keys: list[str] = (),
     colours: dict[str, tuple[int, int, int]] | None = None,
+    trust: bool = False,
 ) -> list[tuple[str, list[Path]]]:
     """Figs. 6(b), 6(c), 7(b) and ``comparison.png`` (``tsfnn.figures.write_comparison_figures``) for each
     combination of the swept keys whose lines kept their trajectories (``--keep trajectories``, or ``keep`` in the
@@ -688,7 +693,7 @@ def _comparisons(
     colours = colours or {}
     import pyarrow.parquet as pq
 
-    from .config import experiment_from_mapping
+    from .comparison import folder_config
     from .figures import write_comparison_figures
     from .road import make_road
     from .sim import Trajectory, fault_label
@@ -701,7 +706,7 @@ def _comparisons(
                 path = out_dir / "cases" / r["case_id"] / "trajectory.parquet"
                 record = out_dir / "cases" / f"{r['case_id']}.json"
                 if path.is_file() and record.is_file():
-                    cfg = experiment_from_mapping(json.loads(record.read_text())["config"])
+                    cfg = folder_config(json.loads(record.read_text())["config"], None, (), trust)
                     table = pq.read_table(path)
                     columns = {n: table.column(n).to_numpy() for n in table.column_names}
                     events = sorted(
@@ -729,14 +734,14 @@ def _comparisons(
     return out
 
 
-def _frequency_section(out_dir: Path, groups: dict) -> list[str]:
+def _frequency_section(out_dir: Path, groups: dict, trust: bool = False) -> list[str]:
     """Frequency responses over road displacement of the kept runs on ISO 8608 roads (:mod:`tsfnn.analysis`): the
     first kept case of each row, measured (Welch) in each interval of constant coefficients, with the analytic curve
     of each linear controller; ``report/frequency_response.png`` and its band table. Nothing without such runs."""
     import pyarrow.parquet as pq
 
     from . import analysis
-    from .config import experiment_from_mapping
+    from .comparison import folder_config
     from .sim import Trajectory
 
     cases = []
@@ -748,7 +753,7 @@ def _frequency_section(out_dir: Path, groups: dict) -> list[str]:
             )
             if not (path.is_file() and record.is_file()):
                 continue
-            cfg = experiment_from_mapping(json.loads(record.read_text())["config"])
+            cfg = folder_config(json.loads(record.read_text())["config"], None, (), trust)
             if cfg.road.type == "iso8608":
                 table = pq.read_table(
                     path, columns=["t", "z_s", "z_u", "z_r", "ddz_s", "u", "K_a", "C_a", "K_t", "C_t"]

@@ -183,6 +183,31 @@ def _mapping_config(type_name: str, keys: tuple[str, ...]) -> type:
     return cls
 
 
+@functools.cache
+def _unimported_config(type_name: str, keys: tuple[str, ...]) -> type:
+    """A frozen dataclass of exactly ``keys`` (values as read) for a controller named by a folder that was not
+    trusted: its module is never imported, so its parameters are data, kept as read, never built into a
+    controller (:func:`build_controller` refuses it). A key that is not a Python name is a field ``_<i>`` whose
+    TOML key is the key, so that :func:`tsfnn.configtools.to_mapping` gives the table back as read."""
+    fields = []
+    for i, k in enumerate(keys):
+        name = k if k.isidentifier() and not keyword.iskeyword(k) and not k.startswith("_") else f"_{i}"
+        fields.append((name, Any, dataclasses.field(metadata={"key": k})))
+    cls = dataclasses.make_dataclass("UnimportedParams", fields, frozen=True)
+    cls.TYPE = type_name
+    cls.UNIMPORTED = True
+    cls.__reduce__ = _reduce_unimported
+    return cls
+
+
+def _reduce_unimported(self):
+    return _rebuild_unimported, (to_mapping(self),)
+
+
+def _rebuild_unimported(mapping: dict[str, Any]):
+    return controller_config_from_mapping(mapping, trust=False)
+
+
 def _reduce_config(self):  # a generated config class is not importable: pickle it as (type, parameters)
     return _rebuild_config, (to_mapping(self),)
 
@@ -264,11 +289,17 @@ def _freeze(value: Any) -> Any:
 # --------------------------------------------------------------------------------------------- public
 
 
-def controller_config_from_mapping(data: Any, prefix: str = "controller", *, base_dirs: Iterable[Path] = ()):
+def controller_config_from_mapping(
+    data: Any, prefix: str = "controller", *, base_dirs: Iterable[Path] = (), trust: bool = True
+):
     """Build the config of the controller that ``data["type"]`` names (default ``"tsfnn"``).
 
     ``base_dirs``: the folders of the experiment and sweep files, searched for an import path's module after
     ``sys.path``. Every error is a :class:`ConfigError` naming ``<prefix>.type`` or the parameter's key.
+
+    ``trust=False`` (reading a run or batch folder someone else may have written): no module is imported for it.
+    tsfnn's own controllers (:data:`CONTROLLER_TYPES`) are validated as ever; any other type (an import path, an
+    installed plugin's short name) is kept as data, its parameters as read, and cannot be built.
     """
     if not isinstance(data, dict):
         raise ConfigError(prefix, f"must be a table, got {data!r}")
@@ -278,6 +309,9 @@ def controller_config_from_mapping(data: Any, prefix: str = "controller", *, bas
         raise ConfigError(
             f"{prefix}.type", f'must be a controller name or "package.module:ClassName", got {type_name!r}'
         )
+    if not trust and type_name not in CONTROLLER_TYPES:
+        cls = _unimported_config(type_name, tuple(data))
+        return cls(**{f.name: data[f.metadata["key"]] for f in dataclasses.fields(cls)})
     dirs = tuple(Path(d).resolve() for d in base_dirs)
     try:
         spec = _resolve_cached(type_name, dirs)
@@ -306,6 +340,12 @@ def default_controller_config():
 
 
 def _spec_of(config) -> _Spec:
+    if getattr(config, "UNIMPORTED", False):
+        raise ConfigError(
+            "controller.type",
+            f"{config.TYPE!r} was read from a folder without trusting it, so its module was not imported "
+            "(--trust imports it)",
+        )
     return _resolve_cached(config.TYPE, ())
 
 
