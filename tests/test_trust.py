@@ -4,7 +4,9 @@ users write; a shared folder's provenance and tracebacks say no more than they n
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 import shutil
 import stat
 import sys
@@ -183,3 +185,198 @@ def test_a_folder_copy_is_not_needed_to_read_its_module_name(received_runs, tmp_
     copies = [shutil.copytree(f, tmp_path / f.name, ignore=shutil.ignore_patterns("payload_*")) for f in folders]
     assert cli_main(["compare", *map(str, copies), "--out", str(tmp_path / "c.rrd")]) == 0
     assert not marker.exists()
+
+
+# --------------------------------------------------------------------------------------------- inputs at the edge
+
+
+@pytest.fixture()
+def short_experiment(tmp_path):
+    path = tmp_path / "exp.toml"
+    path.write_text(
+        '[sim]\nduration = 0.1\n[road]\ntype = "bump"\nstart = 0.05\n[[faults]]\ntime = 0.05\nK_a_factor = 2.0\n'
+        '[controller]\ntype = "passive"\n'
+    )
+    return path
+
+
+def _one_line(capsys) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in err[0], err
+    return err[0]
+
+
+@pytest.mark.parametrize("key", ["faults.0.time", "road.start"])
+def test_a_time_no_float_step_count_holds_is_an_event_never_reached(short_experiment, tmp_path, key, capsys):
+    out = tmp_path / "run"
+    argv = ["run", str(short_experiment), "--out", str(out), "--no-record", "--no-figures", "--quiet"]
+    assert cli_main([*argv, "--set", f"{key}=1e308"]) == 0
+    assert "not simulated" in _one_line(capsys)
+    kept = {"faults.0.time": "bump 3 cm x 0.3 m", "road.start": "fault: K_a x2"}[key]  # the other event
+    assert json.loads((out / "run.json").read_text())["events"] == [{"time_s": 0.05, "label": kept}]
+
+
+def test_a_trajectory_beyond_the_memory_available_is_refused_before_stepping(
+    short_experiment, tmp_path, monkeypatch, capsys
+):
+    import tsfnn.sim
+
+    monkeypatch.setattr(tsfnn.sim, "memory_available_bytes", lambda: 1_000_000)
+    out = tmp_path / "run"
+    argv = ["run", str(short_experiment), "--out", str(out), "--no-record", "--no-figures", "--quiet"]
+    assert cli_main([*argv, "--set", "sim.duration=1.0"]) == 0  # 2000 rows x 15 columns x 8 bytes = 0.24 MB
+    shutil.rmtree(out)
+    assert cli_main([*argv, "--set", "sim.duration=10.0"]) == 2  # 20000 x 15 x 8 = 2.4 MB
+    line = _one_line(capsys)
+    assert line.startswith("tsfnn: error: sim.duration:") and "20000 rows x 15 columns x 8 bytes = 0.0024 GB" in line
+    assert "0.001 GB of memory available" in line and not out.exists()
+    # the sweep of the report: 99999 s is 2e8 steps, 24 GB, on a machine with 20 GB free
+    monkeypatch.setattr(tsfnn.sim, "memory_available_bytes", lambda: 20 * 10**9)
+    assert cli_main([*argv, "--set", "sim.duration=99999"]) == 2
+    assert "199998000 rows x 15 columns" in _one_line(capsys) and not out.exists()
+
+
+def test_memory_available_is_a_positive_number_here():
+    from tsfnn.sim import memory_available_bytes
+
+    free = memory_available_bytes()
+    assert free is None or 0 < free < 2**50
+
+
+@pytest.mark.parametrize("name", ["a" * 234, "a" * 255, os.fsdecode(b"bad\xff-name")])
+def test_an_out_name_the_file_system_refuses_is_one_line_before_simulating(
+    short_experiment, tmp_path, monkeypatch, capsys, name
+):
+    import tsfnn.sim
+
+    def never(*args, **kwargs):
+        raise AssertionError("simulated before refusing the name")
+
+    monkeypatch.setattr(tsfnn.sim, "simulate", never)
+    out = tmp_path / name
+    assert cli_main(["run", str(short_experiment), "--out", str(out), "--quiet"]) == 2
+    line = _one_line(capsys)
+    assert line.startswith("tsfnn: error: --out:") and ("bytes" in line or "UTF-8" in line)
+    assert list(tmp_path.iterdir()) == [short_experiment]
+    assert cli_main(["compare", str(tmp_path), str(tmp_path), "--out", str(tmp_path / (name + ".rrd"))]) == 2
+    assert _one_line(capsys).startswith("tsfnn: error: --out:")
+
+
+def test_the_longest_out_name_allowed_is_written(short_experiment, tmp_path):
+    from tsfnn.io import HIDDEN_NAME_EXTRA_BYTES
+
+    out = tmp_path / ("a" * (255 - HIDDEN_NAME_EXTRA_BYTES))
+    assert cli_main(["run", str(short_experiment), "--out", str(out), "--no-record", "--no-figures", "--quiet"]) == 0
+    assert (out / "trajectory.parquet").is_file()
+
+
+def _no_space(*args, **kwargs):
+    raise OSError(errno.ENOSPC, "No space left on device")
+
+
+def _arrow_no_space(*args, **kwargs):  # how pyarrow says it: an OSError with the errno only in its text
+    raise OSError("Error writing bytes to file. Detail: [errno 28] No space left on device")
+
+
+@pytest.mark.parametrize("fail", [_no_space, _arrow_no_space])
+def test_a_full_disk_is_one_line_naming_the_file_and_nothing_half_written(
+    short_experiment, tmp_path, monkeypatch, capsys, fail
+):
+    import pyarrow.parquet as pq
+
+    monkeypatch.setattr(pq, "write_table", fail)
+    out = tmp_path / "run"
+    assert cli_main(["run", str(short_experiment), "--out", str(out), "--no-record", "--quiet"]) == 1
+    line = _one_line(capsys)
+    assert line == f"tsfnn: error: {out / 'trajectory.parquet'}: no space left on device; nothing half-written is left"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["exp.toml"]  # no run folder, no hidden stage
+
+
+def test_a_full_disk_while_replacing_a_run_keeps_the_earlier_one(short_experiment, tmp_path, monkeypatch, capsys):
+    import tsfnn.io
+
+    out = tmp_path / "run"
+    argv = ["run", str(short_experiment), "--out", str(out), "--no-record", "--no-figures", "--quiet"]
+    assert cli_main(argv) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    monkeypatch.setattr(tsfnn.io.os, "fsync", _no_space)  # the kernel says so at fsync (delayed allocation)
+    assert cli_main([*argv, "--overwrite", "--set", "sim.duration=0.2"]) == 1
+    assert "no space left on device" in _one_line(capsys)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["exp.toml", "run"]
+
+
+def test_a_full_disk_in_a_report_leaves_the_earlier_report(tmp_path, monkeypatch, capsys):
+    import tsfnn.io
+
+    out = _kept_batch_folder(tmp_path)
+    assert cli_main(["report", str(out)]) == 0
+    report = (out / "report.md").read_bytes()
+    capsys.readouterr()
+    monkeypatch.setattr(tsfnn.io.os, "fsync", _no_space)
+    assert cli_main(["report", str(out)]) == 1
+    line = _one_line(capsys)
+    assert line.startswith(f"tsfnn: error: {out}") and line.endswith(
+        "no space left on device; nothing half-written is left"
+    )
+    assert (out / "report.md").read_bytes() == report and not list(out.rglob(".*.tmp"))
+
+
+def _kept_batch_folder(tmp_path, names=(None, None)):
+    (tmp_path / "base.toml").write_text('[sim]\nduration = 0.2\n[road]\ntype = "bump"\nstart = 0.1\n')
+    cases = ""
+    for name, controller in zip(names, ("passive", "skyhook")):
+        cases += (
+            "[[cases]]\n" + (f"name = {json.dumps(name)}\n" if name else "") + f'"controller.type" = "{controller}"\n'
+        )
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text('base = "base.toml"\nkeep = "trajectories"\n' + cases)
+    out = tmp_path / "batch"
+    run_batch(load_sweep(sweep), out, workers=1, progress=False)
+    return out
+
+
+DEEP_TOML = "x = " + "[" * 3000 + "]" * 3000 + "\n"
+DEEP_JSON = "[" * 100_000 + "]" * 100_000
+
+
+def test_deep_nesting_in_a_run_folder_is_one_line_in_compare(received_runs, tmp_path, capsys):
+    folders, _ = received_runs
+    for name, text in (("config.resolved.toml", None), ("run.json", DEEP_JSON)):
+        bad = shutil.copytree(folders[1], tmp_path / f"bad-{name}")
+        if text is None:
+            text = DEEP_TOML + (bad / name).read_text()
+        (bad / name).write_text(text)
+        assert cli_main(["compare", str(folders[0]), str(bad), "--out", str(tmp_path / "c.rrd")]) == 2
+        line = _one_line(capsys)
+        assert str(bad / name) in line and "nested deeper than" in line
+    dotted = shutil.copytree(folders[1], tmp_path / "dotted")  # dotted keys nest without the parser recursing
+    (dotted / "config.resolved.toml").write_text("a" + ".a" * 3000 + " = 1\n")
+    assert cli_main(["compare", str(folders[0]), str(dotted), "--out", str(tmp_path / "c.rrd")]) == 2
+    assert "nested deeper than" in _one_line(capsys)
+    assert not (tmp_path / "c.rrd").exists()
+
+
+def test_deep_nesting_in_a_batch_folder_is_one_line_in_report(tmp_path, capsys):
+    out = _kept_batch_folder(tmp_path)
+    record = next((out / "cases").glob("*.json"))
+    record.write_text(json.dumps({"case_id": "x", "config": {}, "deep": json.loads("[" * 40 + "]" * 40)}))
+    assert cli_main(["report", str(out)]) == 2
+    assert str(record) in _one_line(capsys)
+    record.write_text(DEEP_JSON)
+    assert cli_main(["report", str(out)]) == 2
+    assert str(record) in _one_line(capsys)
+    (out / "sweep.resolved.toml").write_text(DEEP_TOML)
+    record.unlink()
+    assert cli_main(["report", str(out)]) == 2
+    assert "sweep.resolved.toml" in _one_line(capsys)
+
+
+def test_deep_nesting_in_an_experiment_or_a_set_value_is_one_line(short_experiment, tmp_path, capsys):
+    argv = ["run", str(short_experiment), "--out", str(tmp_path / "run"), "--quiet"]
+    assert cli_main([*argv, "--set", "controller.x=" + "[" * 3000 + "]" * 3000]) == 2
+    assert "controller.x: nested deeper than" in _one_line(capsys)
+    deep = tmp_path / "deep.toml"
+    deep.write_text(DEEP_TOML)
+    assert cli_main(["run", str(deep), "--out", str(tmp_path / "run")]) == 2
+    assert "nested deeper than" in _one_line(capsys)

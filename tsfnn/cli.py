@@ -13,8 +13,9 @@
 Exit codes: 0 success; 2 invalid input (one line on stderr naming the key and the reason, nothing written);
 3 the simulation diverged (the message gives the time and the state; what was simulated is written);
 4 some cases of a batch failed (diverged, raised or timed out: each is a row with its error); 1 some cases of a
-batch were lost (a worker died: run again with --resume), or a claim of tsfnn check fails or is inconclusive,
-or tsfnn view (or compare --open, after writing) found no display; 130 interrupted (what finished is kept).
+batch were lost (run again with --resume), or a claim of tsfnn check fails or is inconclusive, or tsfnn view
+(or compare --open, after writing) found no display, or the disk is full (one line naming the file; nothing
+half-written is left); 130 interrupted by a signal to tsfnn (what finished is kept).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ __all__ = ["main"]
 
 EXIT_OK, EXIT_INVALID, EXIT_DIVERGED, EXIT_CASES_FAILED, EXIT_INTERRUPTED = 0, 2, 3, 4, 130
 EXIT_NO_DISPLAY = 1  # tsfnn view: no screen here (one line that says how to view the file elsewhere)
+EXIT_DISK_FULL = 1  # the disk (or quota) is full: one line naming the file, what was being written removed
 _RRD_MAGIC = (b"RRF2", b"RRF0", b"RRIS")  # rerun's file header (0.41 writes RRF2)
 
 
@@ -162,9 +164,11 @@ def _rate(text: str) -> float:
 
 def _check_out_dir(path: str) -> Path:
     """The output folder, checked before any work: it must be (or become) a folder we can write in."""
+    from .io import check_path_name
+
     if not path.strip():
         raise ConfigError("--out", "must name a folder, got ''")
-    out = Path(path)
+    out = check_path_name(path, "--out")
     if out.exists() and not out.is_dir():
         raise ConfigError("--out", f"{path} exists and is not a folder")
     existing = next(p for p in (out, *out.parents) if p.exists() or p == Path(p.anchor) or p == Path("."))
@@ -308,7 +312,9 @@ def _cmd_compare(args) -> int:
 
     if len(args.runs) < 2:
         raise ConfigError("RUN_DIR", f"give two or more run folders to compare, got {len(args.runs)}")
-    out = Path(args.out)
+    from .io import check_path_name
+
+    out = check_path_name(args.out, "--out")
     if out.suffix != ".rrd":
         raise ConfigError("--out", f"must name an .rrd file, got {args.out!r}")
     if out.is_dir():
@@ -396,6 +402,14 @@ def run_main(command: Callable[[], int], prog: str = "tsfnn") -> int:
     except KeyboardInterrupt:
         print(f"{prog}: interrupted; finished work is kept", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except OSError as err:
+        from .io import is_disk_full
+
+        if not is_disk_full(err):
+            raise
+        where = getattr(err, "path", None) or err.filename or "a file"
+        print(f"{prog}: error: {where}: no space left on device; nothing half-written is left", file=sys.stderr)
+        return EXIT_DISK_FULL
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -25,7 +25,6 @@ from __future__ import annotations
 import colorsys
 import json
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,7 +33,8 @@ import numpy as np
 
 from .case_labels import case_labels, config_hash
 from .config import ConfigError
-from .io import atomic_path, read_or_refuse
+from .configtools import read_toml
+from .io import atomic_path, read_json, read_or_refuse
 
 __all__ = [
     "CaseRun",
@@ -167,10 +167,14 @@ def batch_cases(out_dir: str | Path, *, trust: bool = False) -> tuple[list[CaseR
     cases_dir = out_dir / "cases"
     records = []
     for f in sorted(cases_dir.glob("*.json")):
-        try:
-            records.append(json.loads(f.read_text()))
-        except (OSError, ValueError) as err:
-            raise ConfigError(str(f), f"unreadable case record: {err}") from None
+        record = read_json(f, "unreadable case record")
+        if not (
+            isinstance(record, dict)
+            and isinstance(record.get("case_id"), str)
+            and isinstance(record.get("config"), dict)
+        ):
+            raise ConfigError(str(f), "not a case record (a table with case_id and config)")
+        records.append(record)
     try:
         from .batch import read_results
 
@@ -216,17 +220,13 @@ def run_folder_cases(folders: list[str | Path], *, trust: bool = False) -> list[
         d = Path(d)
         if not (d / "trajectory.parquet").is_file() or not (d / "config.resolved.toml").is_file():
             raise ConfigError("RUN_DIR", f"{d} is not a run folder (no trajectory.parquet and config.resolved.toml)")
-        try:
-            mapping = tomllib.loads((d / "config.resolved.toml").read_text())
-        except (OSError, tomllib.TOMLDecodeError) as err:
-            raise ConfigError("RUN_DIR", f"{d}/config.resolved.toml: {err}") from None
+        mapping = read_toml(d / "config.resolved.toml")
         prov = mapping.pop("provenance", None)  # not a label
         status = {}
         if (d / "run.json").is_file():
-            try:
-                status = json.loads((d / "run.json").read_text())
-            except (OSError, ValueError) as err:
-                raise ConfigError("RUN_DIR", f"{d}/run.json: {err}") from None
+            status = read_json(d / "run.json")
+            if not isinstance(status, dict):
+                raise ConfigError(str(d / "run.json"), "not a run's status (a table)")
         items.append((d, mapping, status, prov))
     if len({p.resolve() for p, *_ in items}) < len(items):
         raise ConfigError("RUN_DIR", "a run folder is given twice")

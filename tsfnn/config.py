@@ -109,7 +109,8 @@ class SimConfig:
     def first_row(self, time_s: float) -> int:
         """The first row at or after ``time_s``: where a fault at that time takes effect and a road feature that
         begins then is first sampled. Something whose first row is ``n_steps`` or later never happens in the run."""
-        return int(math.ceil(time_s / self.dt - 1e-9))
+        rows = time_s / self.dt - 1e-9
+        return int(math.ceil(rows)) if rows < 2.0**62 else 2**62  # a time no run reaches, not an OverflowError
 
 
 @dataclass(frozen=True)

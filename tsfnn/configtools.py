@@ -30,6 +30,9 @@ __all__ = [
     "to_mapping",
     "config_hash",
     "read_toml",
+    "MAX_NESTING",
+    "check_nesting",
+    "nesting_error",
     "parse_overrides",
     "apply_overrides",
     "dumps_toml",
@@ -200,6 +203,30 @@ def config_hash(obj: Any) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+#: Tables and arrays nested deeper than this in a file tsfnn reads are refused: tsfnn's own files nest at most 5
+#: deep (``road.segments.<i>.<key>``), and deeper input would only end in a RecursionError somewhere.
+MAX_NESTING = 32
+
+
+def nesting_error(where: str) -> ConfigError:
+    return ConfigError(where, f"nested deeper than {MAX_NESTING} tables or arrays (no tsfnn file is)")
+
+
+def check_nesting(value: Any, where: str) -> Any:
+    """``value`` (parsed JSON or TOML) when its tables and arrays nest at most :data:`MAX_NESTING` deep, else a
+    ConfigError naming ``where``. Iterative: the check itself never recurses."""
+    stack = [(value, 1)]
+    while stack:
+        node, depth = stack.pop()
+        children = node.values() if isinstance(node, dict) else node if isinstance(node, list) else None
+        if children is None:
+            continue
+        if depth > MAX_NESTING:
+            raise nesting_error(where)
+        stack.extend((c, depth + 1) for c in children if isinstance(c, (dict, list)))
+    return value
+
+
 def read_toml(path: Path) -> dict[str, Any]:
     try:
         text = path.read_text()
@@ -208,9 +235,11 @@ def read_toml(path: Path) -> dict[str, Any]:
     except (OSError, UnicodeDecodeError) as err:  # a folder, no permission, a file as a folder on the path, ...
         raise ConfigError(str(path), f"cannot read: {err.__class__.__name__}") from None
     try:
-        return tomllib.loads(text)
+        return check_nesting(tomllib.loads(text), str(path))
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(str(path), f"invalid TOML: {err}") from None
+    except RecursionError:  # the parser's own recursion, before check_nesting could say it
+        raise nesting_error(str(path)) from None
 
 
 def parse_overrides(items: list[str]) -> list[tuple[str, Any]]:
@@ -222,7 +251,9 @@ def parse_overrides(items: list[str]) -> list[tuple[str, Any]]:
         if not sep or not key or not all(part.strip() for part in key.split(".")):
             raise ConfigError(item, "an override must look like section.key=value")
         try:
-            value = tomllib.loads(f"v = {raw.strip()}")["v"]
+            value = check_nesting(tomllib.loads(f"v = {raw.strip()}")["v"], key)
+        except RecursionError:
+            raise nesting_error(key) from None
         except tomllib.TOMLDecodeError:
             # A bare word is taken as a string, so that --set controller.type=passive works too, and an import
             # path (mine:Groundhook, pkg.mod:Class).

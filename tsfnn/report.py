@@ -33,14 +33,14 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import tomllib
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
 from . import markdown
 from .config import CORNERS, ConfigError
-from .io import atomic_path, atomic_write_text
+from .configtools import read_toml
+from .io import atomic_path, atomic_write_text, loads_json, read_json
 
 __all__ = ["write_report", "summarise"]
 
@@ -48,7 +48,7 @@ __all__ = ["write_report", "summarise"]
 def _meta(table, key: str, default):
     meta = table.schema.metadata or {}
     raw = meta.get(key.encode())
-    return json.loads(raw) if raw else default
+    return loads_json(raw.decode(errors="replace"), f"results.parquet metadata {key}") if raw else default
 
 
 def _sort_key(v: Any):
@@ -317,7 +317,7 @@ def write_report(out_dir: str | Path, *, max_rate_hz: float | None = None, trust
     info = {}
     resolved = out_dir / "sweep.resolved.toml"
     if resolved.is_file():
-        info = tomllib.loads(resolved.read_text()).get("sweep", {})
+        info = read_toml(resolved).get("sweep", {})
 
     n_ok = sum(r["status"] == "ok" for r in rows)
     n_div = sum(r["status"] == "diverged" for r in rows)
@@ -706,7 +706,7 @@ def _comparisons(
                 path = out_dir / "cases" / r["case_id"] / "trajectory.parquet"
                 record = out_dir / "cases" / f"{r['case_id']}.json"
                 if path.is_file() and record.is_file():
-                    cfg = folder_config(json.loads(record.read_text())["config"], None, (), trust)
+                    cfg = folder_config(read_json(record)["config"], None, (), trust)
                     table = pq.read_table(path)
                     columns = {n: table.column(n).to_numpy() for n in table.column_names}
                     events = sorted(
@@ -753,7 +753,7 @@ def _frequency_section(out_dir: Path, groups: dict, trust: bool = False) -> list
             )
             if not (path.is_file() and record.is_file()):
                 continue
-            cfg = folder_config(json.loads(record.read_text())["config"], None, (), trust)
+            cfg = folder_config(read_json(record)["config"], None, (), trust)
             if cfg.road.type == "iso8608":
                 table = pq.read_table(
                     path, columns=["t", "z_s", "z_u", "z_r", "ddz_s", "u", "K_a", "C_a", "K_t", "C_t"]

@@ -38,7 +38,7 @@ import pyarrow.parquet as pq
 from .config import ConfigError, ExperimentConfig, config_hash, dumps_toml, to_mapping
 from .controllers import signal_units
 from .folder_lock import folder_lock
-from .io import atomic_path, atomic_write_text, json_safe
+from .io import DiskFullError, atomic_path, atomic_write_text, json_safe
 from .metrics import compute_metrics
 from .provenance import git_commit, provenance
 from .sim import COLUMNS, Trajectory
@@ -141,8 +141,10 @@ def write_run(
             os.chmod(stage, 0o777 & ~_umask())  # mkdtemp makes 0700; the run folder should be an ordinary folder
             metrics = _write_files(traj, config, stage, label=out.name, record=record, figures=figures)
             _replace_folder(stage, out)
-        except BaseException:
+        except BaseException as err:
             shutil.rmtree(stage, ignore_errors=True)
+            if isinstance(err, DiskFullError) and err.path.is_relative_to(stage):  # the file's name in the run folder
+                raise DiskFullError(out / err.path.relative_to(stage)) from err
             raise
     return metrics
 

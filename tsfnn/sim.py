@@ -169,6 +169,7 @@ class Simulation:
         self.ran = config  # the trajectory's config: a controller object given here is named by its class
         whole = getattr(config.controller, "design", "corner") == "vehicle"
         self._owns_controller = controller is None  # built here, so closed here (close); a given one is the caller's
+        check_memory(config)  # before the controller, which may hold a row per control period too
         if controller is None:
             building = RUN_PERIODS.set(-(-sim_cfg.n_steps // sim_cfg.control_every))  # the control rows of the run
             try:
@@ -206,6 +207,7 @@ class Simulation:
             else:
                 attach_road(_road_ahead(road.sample, n, dt, preview_s))
         self.signal_names = tuple(getattr(controller, "signal_names", ()))
+        check_memory(config, len(self.signal_names))
 
         self.t = t = np.arange(n) * dt
         if self.vehicle:  # (n, n_corners), column c the road under wheel c
@@ -434,6 +436,46 @@ def simulate(
     finally:
         sim.close()
     return sim.trajectory()
+
+
+def memory_available_bytes() -> int | None:
+    """What this process may still allocate: the system's MemAvailable, or less where a cgroup (a container, a
+    batch scheduler's job) caps it; None where neither can be read."""
+    limits = []
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    limits.append(int(line.split()[1]) * 1024)
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        with open("/sys/fs/cgroup/memory.max") as f:
+            cap = f.read().strip()
+        with open("/sys/fs/cgroup/memory.current") as f:
+            used = int(f.read().strip())
+        if cap != "max":
+            limits.append(max(0, int(cap) - used))
+    except (OSError, ValueError):
+        pass
+    return min(limits) if limits else None
+
+
+def check_memory(config: ExperimentConfig, n_signals: int = 0) -> None:
+    """Refuse (ConfigError on ``sim.duration``, one line with both numbers) a run whose trajectory cannot be held:
+    rows x columns x 8 bytes beyond :func:`memory_available_bytes`. Checked before stepping, so such a run ends at
+    once rather than in a MemoryError (or the OOM killer) minutes in."""
+    from .configtools import ConfigError
+
+    available = memory_available_bytes()
+    rows, columns = config.sim.n_steps, len(vehicle_columns(config.vehicle.type)[0]) + n_signals
+    need = rows * columns * 8
+    if available is not None and need > available:
+        raise ConfigError(
+            "sim.duration",
+            f"{config.sim.duration:g} s is {rows} rows x {columns} columns x 8 bytes = {need / 1e9:.3g} GB of "
+            f"trajectory, more than the {available / 1e9:.3g} GB of memory available here; shorten it",
+        )
 
 
 def _vehicle_hint(plant, config) -> str:

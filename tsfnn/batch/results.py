@@ -7,7 +7,8 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from ..config import CORNERS, ConfigError
-from ..io import atomic_path, json_safe, read_or_refuse
+from ..configtools import read_toml
+from ..io import atomic_path, json_safe, read_json, read_or_refuse
 from .sweep import Case, _lookup
 
 #: The columns every results table starts with, in order. Per row, ``case_id`` is the configuration's hash
@@ -71,12 +72,14 @@ def decode_cell(text: Any) -> Any:
         return text
     try:
         return json.loads(text)
+    except RecursionError:  # nested deeper than any value of a sweep: shown as written
+        return text
     except ValueError:
         import tomllib
 
         try:
             return tomllib.loads(f"v = {text}")["v"]
-        except tomllib.TOMLDecodeError:
+        except (tomllib.TOMLDecodeError, RecursionError):
             return text
 
 
@@ -161,8 +164,6 @@ def read_results(out_dir: str | Path):
     Only the cases of the sweep in ``sweep.resolved.toml`` count: after a ``--resume`` with a changed sweep the
     folder still holds the old sweep's case files, which are not this batch's results.
     """
-    import tomllib
-
     import pyarrow.parquet as pq
 
     out_dir = Path(out_dir)
@@ -171,8 +172,8 @@ def read_results(out_dir: str | Path):
     resolved = out_dir / "sweep.resolved.toml"
     if resolved.is_file():
         try:
-            ids = {c["id"] for c in tomllib.loads(resolved.read_text()).get("case", [])}
-        except (tomllib.TOMLDecodeError, KeyError, TypeError) as err:
+            ids = {c["id"] for c in read_toml(resolved).get("case", [])}
+        except (KeyError, TypeError) as err:
             raise ConfigError(str(resolved), f"not a batch's sweep.resolved.toml ({err})") from None
         case_files = [f for f in case_files if f.stem in ids]
     if results.is_file():
@@ -183,7 +184,7 @@ def read_results(out_dir: str | Path):
         raise ConfigError(str(out_dir), "no results.parquet and no cases/*.json: not a batch folder")
     rows, keys, seed_keys = [], {}, []
     for f in case_files:
-        rec = read_or_refuse(lambda path: json.loads(path.read_text()), f, "not a tsfnn case file")
+        rec = read_json(f, "not a tsfnn case file")
         if not isinstance(rec, dict) or "row" not in rec:
             raise ConfigError(str(f), "not a tsfnn case file (no row)")
         rows.append(rec["row"])
