@@ -380,3 +380,53 @@ def test_deep_nesting_in_an_experiment_or_a_set_value_is_one_line(short_experime
     deep.write_text(DEEP_TOML)
     assert cli_main(["run", str(deep), "--out", str(tmp_path / "run")]) == 2
     assert "nested deeper than" in _one_line(capsys)
+
+
+# --------------------------------------------------------------------------------------------- what users write
+
+
+def _cells(line: str) -> list[str]:
+    """The cells of a Markdown table line, split at the ``|`` that are not escaped."""
+    import re
+
+    return re.split(r"(?<!\\)\|", line.strip())[1:-1]
+
+
+def test_the_report_escapes_names_descriptions_and_errors(tmp_path):
+    (tmp_path / "base.toml").write_text('[sim]\nduration = 0.2\n[road]\ntype = "bump"\nstart = 0.1\n')
+    (tmp_path / "boom.py").write_text(
+        "class Boom:\n"
+        "    def __init__(self, params, plant, control_period):\n        pass\n"
+        "    def compute(self, t, x, u_prev):\n"
+        "        raise ValueError('bad | value\\n<b>bold</b>')\n"
+    )
+    names = ["two\n# injected heading", "a | b", "<img src=x onerror=alert(1)>"]
+    cases = "".join(
+        f'[[cases]]\nname = {json.dumps(n)}\n"controller.type" = {json.dumps(c)}\n'
+        for n, c in zip(names, ("passive", "skyhook", "boom:Boom"))
+    )
+    (tmp_path / "sweep.toml").write_text(
+        'base = "base.toml"\nkeep = "trajectories"\nname = "<i>sweep</i>"\n'
+        'description = "<script>alert(1)</script>\\n## not a heading"\n' + cases
+    )
+    out = tmp_path / "batch"
+    run_batch(load_sweep(tmp_path / "sweep.toml"), out, workers=1, progress=False)
+    assert cli_main(["report", str(out)]) == 0
+    text = (out / "report.md").read_text()
+    for raw in ("<script", "<img", "<b>", "<i>"):
+        assert raw not in text, raw
+    assert "&lt;script&gt;alert(1)&lt;/script&gt;" in text and "# Batch report: &lt;i&gt;sweep&lt;/i&gt;" in text
+    assert not any(line.startswith(("# injected", "## not a heading")) for line in text.splitlines())
+    lines = text.splitlines()
+    tables = 0
+    for i, line in enumerate(lines):  # every row of every table has as many cells as its header
+        if line.startswith("|") and i + 1 < len(lines) and lines[i + 1].startswith("|---"):
+            tables += 1
+            width = len(_cells(line))
+            j = i + 2
+            while j < len(lines) and lines[j].startswith("|"):
+                assert len(_cells(lines[j])) == width, lines[j]
+                j += 1
+    assert tables >= 4
+    failed = text.split("## Failed cases")[1].split("\n## ")[0]
+    assert "a \\| b" in text and "bad \\| value &lt;b&gt;bold&lt;/b&gt;" in failed

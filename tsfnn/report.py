@@ -324,11 +324,12 @@ def write_report(out_dir: str | Path, *, max_rate_hz: float | None = None, trust
     n_err = sum(r["status"] == "error" for r in rows)
     total = info.get("n_cases", len(rows))
     wall = sum(r["wall_s"] or 0.0 for r in rows)
-    lines = [f"# Batch report: {info.get('name', out_dir.name)}", ""]
+    # the sweep's name and description are what a user wrote: text, never Markdown or HTML of the page
+    lines = [f"# Batch report: {markdown.escape(info.get('name', out_dir.name))}", ""]
     if info.get("description"):
-        lines += [info["description"], ""]
+        lines += [markdown.escape(info["description"]), ""]
     lines += [
-        f"- base experiment: `{info.get('base', '?')}`",
+        f"- base experiment: {markdown.code(info.get('base', '?'))}",
         f"- cases: {len(rows)} finished of {total}: {n_ok} ok, {n_div} diverged, {n_err} error"
         + (f" ({total - len(rows)} not run yet: `tsfnn batch ... --resume`)" if total > len(rows) else ""),
         f"- simulation time: {wall:.1f} s of worker time in all",
@@ -406,14 +407,20 @@ def write_report(out_dir: str | Path, *, max_rate_hz: float | None = None, trust
     failed = [r for r in rows if r["status"] != "ok"]
     lines += ["", "## Failed cases", ""]
     if failed:
-        lines.append(
-            "| case_id | line | " + " | ".join(f"`{k}`" for k in [*swept, *s["seed_keys"]]) + " | status | error |"
+        keys = [*swept, *s["seed_keys"]]
+        lines += markdown.table(
+            ["case_id", "line", *(markdown.code(k) for k in keys), "status", "error"],
+            [
+                [
+                    markdown.code(r["case_id"]),
+                    r["_label"],
+                    *(_fmt(r.get(k)) for k in keys),
+                    r["status"],
+                    r.get("error") or "",
+                ]
+                for r in failed
+            ],
         )
-        lines.append("|" + "|".join("---" for _ in range(4 + len(swept) + len(s["seed_keys"]))) + "|")
-        for r in failed:
-            err = (r.get("error") or "").replace("|", "\\|")
-            vals = [_fmt(r.get(k)) for k in [*swept, *s["seed_keys"]]]
-            lines.append(f"| `{r['case_id']}` | {r['_label']} | " + " | ".join(vals) + f" | {r['status']} | {err} |")
     else:
         lines.append("None.")
 
@@ -674,7 +681,7 @@ def _kept_section(out_dir: Path, rrd: Path | None, kept: list, notes: list[str],
         lines += markdown.table(["label", "colour", "case_id", "status", "kept files"], body)
         lines.append("")
     if notes:
-        lines += ["Left out of the comparison:", ""] + [f"- {n}" for n in notes] + [""]
+        lines += ["Left out of the comparison:", ""] + [f"- {markdown.escape(n)}" for n in notes] + [""]
     return lines
 
 
@@ -721,14 +728,14 @@ def _comparisons(
         if len(trajs) < 2:
             continue
         name = "compare" + "".join(f"_{_safe(k)}-{_safe(str(v))}" for k, v in zip(swept, combo))
-        title = ", ".join(f"`{k}` = {_fmt(v)}" for k, v in zip(swept, combo)) or "all lines"
+        title = ", ".join(f"`{k}` = {markdown.escape(_fmt(v))}" for k, v in zip(swept, combo)) or "all lines"
         shown = ""
         if seed_keys:  # one case of several seeds: say which
             same = len(set(seeds.values())) == 1
             shown = "shown: " + (
                 next(iter(seeds.values())) if same else "; ".join(f"{k}: {v}" for k, v in seeds.items())
             )
-            title += f" ({shown})"
+            title += f" ({markdown.escape(shown)})"
         figures = write_comparison_figures(trajs, config, out_dir / "report" / name, note=shown, colours=line_colours)
         out.append((title, figures))
     return out
@@ -783,7 +790,7 @@ def _frequency_section(out_dir: Path, groups: dict, trust: bool = False) -> list
         *analysis.frequency_table(curves),
     ]
     if notes:
-        lines += ["", "Left out:", ""] + [f"- {n}" for n in notes]
+        lines += ["", "Left out:", ""] + [f"- {markdown.escape(n)}" for n in notes]
     return lines + [""]
 
 
