@@ -402,11 +402,13 @@ def frequency_curves(
 def frequency_table(curves: list[dict]) -> list[str]:
     """Markdown lines: the RMS gain of each curve over :data:`BANDS_HZ` (body acceleration, (m/s^2)/m) and the
     suspension travel's over the body band (m/m)."""
-    head = "| plant | line | source | " + " | ".join(f"acc {b}" for b in BANDS_HZ) + " | travel 0.5-2 Hz |"
-    out = [head, "|" + "---|" * (4 + len(BANDS_HZ))]
+    from .markdown import table
+
+    rows = []
     for cv in curves:
         label, _, source = cv["label"].rpartition(" (")
-        gains = " | ".join(f"{band_gain(cv['f_hz'], cv['H']['ddz_s'], b):.3g}" for b in BANDS_HZ.values())
+        gains = [band_gain(cv["f_hz"], cv["H"]["ddz_s"], b) for b in BANDS_HZ.values()]
         travel = band_gain(cv["f_hz"], cv["H"]["travel"], BANDS_HZ["body 0.5-2 Hz"])
-        out.append(f"| {cv['column']} | {label} | {source.rstrip(')')} | {gains} | {travel:.3g} |")
-    return out
+        rows.append([str(cv["column"]), label, source.rstrip(")"), *gains, travel])
+    header = ["plant", "line", "source", *(f"acc {b}" for b in BANDS_HZ), "travel 0.5-2 Hz"]
+    return table(header, rows, fmt=lambda v: f"{v:.3g}")

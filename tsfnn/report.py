@@ -333,8 +333,8 @@ def write_report(out_dir: str | Path, *, max_rate_hz: float | None = None, trust
         f"- cases: {len(rows)} finished of {total}: {n_ok} ok, {n_div} diverged, {n_err} error"
         + (f" ({total - len(rows)} not run yet: `tsfnn batch ... --resume`)" if total > len(rows) else ""),
         f"- simulation time: {wall:.1f} s of worker time in all",
-        f"- lines: by `{s['label_key']}`; swept keys: {', '.join(f'`{k}`' for k in swept) or 'none'}"
-        + (f"; replicates over {', '.join(f'`{k}`' for k in s['seed_keys'])}" if s["seed_keys"] else ""),
+        f"- lines: by {markdown.code(s['label_key'])}; swept keys: {', '.join(map(markdown.code, swept)) or 'none'}"
+        + (f"; replicates over {', '.join(map(markdown.code, s['seed_keys']))}" if s["seed_keys"] else ""),
         "- metrics: the mean over the finished (status ok) cases of each row, `mean ± std` over replicates;"
         " units are in the metric names (see the README's metric table)",
         "",
@@ -346,7 +346,7 @@ def write_report(out_dir: str | Path, *, max_rate_hz: float | None = None, trust
     if constants:
         lines[-3:-3] = [
             "- the same in every finished case (left out below): "
-            + ", ".join(f"`{m}` = {_fmt(v)}" for m, v in constants.items()),
+            + ", ".join(f"{markdown.code(m)} = {markdown.escape(_fmt(v))}" for m, v in constants.items()),
         ]
     headline = headline_metrics(metrics)
     header = [s["label_key"], *swept, "ok", "failed", *headline]
@@ -362,7 +362,7 @@ def write_report(out_dir: str | Path, *, max_rate_hz: float | None = None, trust
     if relative:
         lines += [
             "",
-            f"## Relative to passive (`{passive_label(s)}`)",
+            f"## Relative to passive ({markdown.code(passive_label(s))})",
             "",
             "Each line's mean divided by the passive car's mean at the same swept values (below 1: less than"
             " passive; for a force, passive's is 0 and the ratio `–`).",
@@ -431,7 +431,8 @@ def write_report(out_dir: str | Path, *, max_rate_hz: float | None = None, trust
     figures = _plots(out_dir / "report", {**s, "metric_keys": plotted})
     lines += ["", "## Plots", ""]
     for title, path in figures:
-        lines += [f"### {title}", "", f"![{title}]({path.relative_to(out_dir).as_posix()})", ""]
+        shown = markdown.escape(title)
+        lines += [f"### {shown}", "", f"![{shown}]({path.relative_to(out_dir).as_posix()})", ""]
     if not figures:
         lines.append("No finished case to plot.")
     rrd, kept, notes = write_batch_comparison(out_dir, max_rate_hz=max_rate_hz, read=kept_cases)
@@ -728,7 +729,9 @@ def _comparisons(
         if len(trajs) < 2:
             continue
         name = "compare" + "".join(f"_{_safe(k)}-{_safe(str(v))}" for k, v in zip(swept, combo))
-        title = ", ".join(f"`{k}` = {markdown.escape(_fmt(v))}" for k, v in zip(swept, combo)) or "all lines"
+        title = (
+            ", ".join(f"{markdown.code(k)} = {markdown.escape(_fmt(v))}" for k, v in zip(swept, combo)) or "all lines"
+        )
         shown = ""
         if seed_keys:  # one case of several seeds: say which
             same = len(set(seeds.values())) == 1
