@@ -430,3 +430,56 @@ def test_the_report_escapes_names_descriptions_and_errors(tmp_path):
     assert tables >= 4
     failed = text.split("## Failed cases")[1].split("\n## ")[0]
     assert "a \\| b" in text and "bad \\| value &lt;b&gt;bold&lt;/b&gt;" in failed
+
+
+# --------------------------------------------------------------------------------------------- big sweeps
+
+
+def test_a_big_sweep_resolves_each_class_s_annotations_once_and_shows_a_progress_bar(tmp_path, capsys, monkeypatch):
+    """Validating a case builds only what differs from the cases before it: the string annotations of each config
+    class are resolved once (they were half the time of a case), and a sweep of 1000 cases or more says how far
+    it is. The seconds themselves are benchmarks/sweep_validation.py's."""
+    import typing
+
+    from tsfnn import configtools
+    from tsfnn.batch.sweep import PROGRESS_MIN_CASES
+
+    (tmp_path / "base.toml").write_text('[sim]\nduration = 0.5\n[road]\ntype = "iso8608"\n')
+    (tmp_path / "sweep.toml").write_text(f'base = "base.toml"\nrepeats = {PROGRESS_MIN_CASES}\n')
+    calls = []
+    real = typing.get_type_hints
+    monkeypatch.setattr(typing, "get_type_hints", lambda cls, *a, **k: calls.append(cls) or real(cls, *a, **k))
+    configtools._fields_of.cache_clear()
+    sweep = load_sweep(tmp_path / "sweep.toml", progress=True)
+    assert len(sweep.cases) == PROGRESS_MIN_CASES
+    assert len(calls) == len(set(calls)) < 40  # once per class, not once per class per case
+    err = capsys.readouterr().err
+    assert err.startswith("validating |") and f"{PROGRESS_MIN_CASES}/{PROGRESS_MIN_CASES} cases" in err
+    assert load_sweep(tmp_path / "sweep.toml").cases == sweep.cases and not capsys.readouterr().err  # no bar
+
+
+def test_cases_built_from_shared_sections_are_the_cases_built_alone(tmp_path):
+    """The sections the cases of a sweep share are built once and shared; each case must still be exactly what
+    validating it alone gives, and the base experiment is left as it was (the overrides copy what they change)."""
+    from tsfnn.config import apply_overrides, to_mapping
+    from tsfnn.configtools import config_hash
+
+    (tmp_path / "base.toml").write_text(
+        '[sim]\nduration = 0.5\n[road]\ntype = "bump"\nstart = 0.1\n[[faults]]\ntime = 0.2\nK_a_factor = 0.5\n'
+    )
+    (tmp_path / "sweep.toml").write_text(
+        'base = "base.toml"\nseeds = [1, 2]\nseed_keys = ["sim.seed"]\n'
+        '[grid]\n"road.start" = [0.1, 0.15]\n"faults.0.time" = [0.2, 0.3]\n'
+        '[[cases]]\n"controller.type" = "skyhook"\n[[cases]]\n"controller.type" = "passive"\n'
+        '[[cases]]\nname = "iso"\n"road.type" = "iso8608"\n"road.seed" = 4\n'
+    )
+    sweep = load_sweep(tmp_path / "sweep.toml")
+    assert len(sweep.cases) == 3 * 4 * 2
+    base = to_mapping(experiment_from_mapping(tomllib.loads((tmp_path / "base.toml").read_text())))
+    before = json.dumps(base, sort_keys=True)
+    for case in sweep.cases:
+        alone = experiment_from_mapping(apply_overrides(base, list(case.overrides.items())))
+        assert case.config == alone and case.mapping == to_mapping(alone) and case.case_id == config_hash(alone)
+        shared = experiment_from_mapping(apply_overrides(base, list(case.overrides.items()), share=True))
+        assert shared == alone
+    assert json.dumps(base, sort_keys=True) == before

@@ -258,7 +258,7 @@ def _cmd_batch(args) -> int:
             raise ConfigError(
                 "--case-timeout", f"must be a finite number of seconds > 0, got {args.case_timeout!r}"
             ) from None
-    sweep = load_sweep(args.sweep)
+    sweep = load_sweep(args.sweep, progress=not args.quiet)
     _check_out_dir(args.out)
     result = run_batch(
         sweep,

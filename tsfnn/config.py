@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -596,7 +597,7 @@ def changed_controller_source(path: str | Path, config: ExperimentConfig) -> str
 
 
 def experiment_from_mapping(
-    data: dict[str, Any], *, base_dirs: tuple[Path, ...] = (), trust: bool = True
+    data: dict[str, Any], *, base_dirs: tuple[Path, ...] = (), trust: bool = True, memo: dict | None = None
 ) -> ExperimentConfig:
     """Build and validate a whole experiment from a parsed TOML mapping.
 
@@ -611,6 +612,9 @@ def experiment_from_mapping(
 
     ``trust=False``: the mapping was read from a folder (report, compare, view), whose controller module is not
     imported; a controller from outside tsfnn is then kept as data (``controller_config_from_mapping``).
+
+    ``memo``: a dict kept across calls (a sweep's cases) in which each section built is kept by its mapping, so that
+    a section many experiments share is built and validated once; the sections are frozen, so sharing one is safe.
     """
     from .controllers import controller_config_from_mapping, module_root
     from .road import road_config_from_mapping
@@ -629,29 +633,79 @@ def experiment_from_mapping(
             close = difflib.get_close_matches(key, known, n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise ConfigError(key, f"unknown section{hint}; allowed: {', '.join(known)}")
+
+    def build(name: str, value: Any) -> Any:
+        if name == "road":
+            return road_config_from_mapping(value, "road")
+        if name == "controller":
+            return controller_config_from_mapping(value, "controller", base_dirs=base_dirs, trust=trust)
+        return coerce(value, _section_types()[name], name)
+
     kwargs: dict[str, Any] = {}
-    for name, cls in (
-        ("sim", SimConfig),
-        ("plant", PlantConfig),
-        ("actuator", ActuatorConfig),
-        ("sensors", SensorConfig),
-        ("tire", TireConfig),
-        ("suspension", SuspensionConfig),
-        ("mismatch", MismatchConfig),
-        ("vehicle", VehicleConfig),
-        ("metrics", MetricsConfig),
-    ):
-        if name in data:
-            kwargs[name] = coerce(data[name], cls, name)
-    if "road" in data:
-        kwargs["road"] = road_config_from_mapping(data["road"], "road")
-    if "faults" in data:
-        kwargs["faults"] = coerce(data["faults"], tuple[FaultConfig, ...], "faults")
-    if "controller" in data:
-        kwargs["controller"] = controller_config_from_mapping(
-            data["controller"], "controller", base_dirs=base_dirs, trust=trust
-        )
+    for name in _SECTIONS:
+        if name not in data:
+            continue
+        value = data[name]
+        if memo is None:
+            kwargs[name] = build(name, value)
+            continue
+        same = (name, id(value), trust, base_dirs)  # this very table again (apply_overrides(share=True))
+        hit = memo.get(same)
+        if hit is not None and hit[0] is value:
+            kwargs[name] = hit[1]
+            continue
+        seen = _memo_key(name, value, base_dirs, trust)
+        if seen is None:
+            kwargs[name] = build(name, value)
+            continue
+        if seen not in memo:
+            memo[seen] = build(name, value)
+        kwargs[name] = memo[seen]
+        memo[same] = (value, kwargs[name])  # the table held: its id cannot be reused meanwhile
     return from_mapping(ExperimentConfig, kwargs)
+
+
+#: The sections of an experiment in the order they are built (and their errors found).
+_SECTIONS = (
+    "sim",
+    "plant",
+    "actuator",
+    "sensors",
+    "tire",
+    "suspension",
+    "mismatch",
+    "vehicle",
+    "metrics",
+    "road",
+    "faults",
+    "controller",
+)
+
+
+def _section_types() -> dict[str, Any]:
+    """The types of the sections :func:`tsfnn.configtools.coerce` reads (not the road's or the controller's)."""
+    return {
+        "sim": SimConfig,
+        "plant": PlantConfig,
+        "actuator": ActuatorConfig,
+        "sensors": SensorConfig,
+        "tire": TireConfig,
+        "suspension": SuspensionConfig,
+        "mismatch": MismatchConfig,
+        "vehicle": VehicleConfig,
+        "metrics": MetricsConfig,
+        "faults": tuple[FaultConfig, ...],
+    }
+
+
+def _memo_key(name: str, value: Any, base_dirs: tuple[Path, ...], trust: bool) -> str | None:
+    """The key of a section's mapping in :func:`experiment_from_mapping`'s ``memo``: its JSON (which tells 1 from
+    1.0 and true from 1), with where a controller's module is looked for; None for a value JSON cannot hold."""
+    try:
+        text = json.dumps(value, sort_keys=True, allow_nan=True)
+    except (TypeError, ValueError):
+        return None
+    return f"{name}\0{text}" + (f"\0{trust}\0{base_dirs!r}" if name == "controller" else "")
 
 
 def unreached_events(config: ExperimentConfig) -> list[str]:
@@ -666,14 +720,14 @@ def unreached_events(config: ExperimentConfig) -> list[str]:
     return out
 
 
-def apply_overrides(data: dict[str, Any], overrides: list[tuple[str, Any]]) -> dict[str, Any]:
+def apply_overrides(data: dict[str, Any], overrides: list[tuple[str, Any]], *, share: bool = False) -> dict[str, Any]:
     """:func:`tsfnn.configtools.apply_overrides` with the experiment's default types: a controller table that names
     no type is the T-S FNN's, a road table the flat road's, so setting another type starts it afresh as well."""
     from .controllers import DEFAULT_TYPE
     from .road import RoadConfig
 
     defaults = {"controller": DEFAULT_TYPE, "road": RoadConfig.type, "road.segments.*": RoadConfig.type}
-    return configtools.apply_overrides(data, overrides, defaults)
+    return configtools.apply_overrides(data, overrides, defaults, share=share)
 
 
 def load_experiment(path: str | Path, overrides: list[str] | None = None) -> ExperimentConfig:

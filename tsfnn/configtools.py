@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import hashlib
 import json
 import math
@@ -138,14 +139,20 @@ def _toml_key(f: dataclasses.Field) -> str:
     return f.metadata.get("key", f.name)
 
 
+@functools.cache
+def _fields_of(cls: type) -> tuple[dict[str, Any], dict[str, dataclasses.Field]]:
+    """The type hints of ``cls`` and its init fields by TOML key, worked out once per class (resolving the string
+    annotations was half of a sweep's validation time)."""
+    return typing.get_type_hints(cls), {_toml_key(f): f for f in dataclasses.fields(cls) if f.init}
+
+
 def from_mapping(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     """Build the frozen dataclass ``cls`` from a mapping, checking names, types and ranges.
 
     Unknown keys are errors with the nearest valid key suggested. The dataclass's ``validate()`` runs last; its
     errors get ``prefix`` in front of their key.
     """
-    hints = typing.get_type_hints(cls)
-    fields = {_toml_key(f): f for f in dataclasses.fields(cls) if f.init}
+    hints, fields = _fields_of(cls)
     kwargs = {}
     for key, value in data.items():
         full = f"{prefix}.{key}" if prefix else key
@@ -168,12 +175,30 @@ def from_mapping(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     return obj
 
 
-def to_mapping(obj: Any) -> Any:
+_SCALARS = frozenset((float, int, str, bool, type(None)))
+
+
+def to_mapping(obj: Any, shared: dict | None = None) -> Any:
     """A dataclass (recursively) as plain TOML-ready values.
 
     A dataclass whose fields mean different things per type may define ``resolved_keys()``: the names of the fields
     that mean something for this object; the mapping holds only those (a flat road has no amplitude).
+
+    ``shared``: a dict kept across calls in which the mapping of each dataclass is kept (by the object), so that a
+    section many configurations share (a sweep's) is worked out once and its mapping shared, not copied: the
+    caller must not change the mappings it gets.
     """
+    if type(obj) in _SCALARS:
+        return obj
+    if shared is not None and dataclasses.is_dataclass(obj):
+        seen = shared.get(id(obj))
+        if seen is None or seen[0] is not obj:  # (the object itself, held: its id cannot be reused meanwhile)
+            seen = shared[id(obj)] = (obj, _to_mapping(obj, shared))
+        return seen[1]
+    return _to_mapping(obj, shared)
+
+
+def _to_mapping(obj: Any, shared: dict | None) -> Any:
     if dataclasses.is_dataclass(obj):
         out = {}
         type_name = getattr(obj, "TYPE", None)
@@ -186,10 +211,10 @@ def to_mapping(obj: Any) -> Any:
                 continue
             if keep is not None and f.name not in keep:
                 continue
-            out[_toml_key(f)] = to_mapping(getattr(obj, f.name))
+            out[_toml_key(f)] = to_mapping(getattr(obj, f.name), shared)
         return out
     if isinstance(obj, (list, tuple)):
-        return [to_mapping(v) for v in obj]
+        return [to_mapping(v, shared) for v in obj]
     return obj
 
 
@@ -199,7 +224,12 @@ def config_hash(obj: Any) -> str:
     Keys are sorted and floats written by repr (exact round trip), so two configurations share a hash exactly when
     their mappings are equal value for value (a batch's case id is this hash of the case's experiment).
     """
-    text = json.dumps(to_mapping(obj), sort_keys=True, separators=(",", ":"), allow_nan=True)
+    return mapping_hash(to_mapping(obj))
+
+
+def mapping_hash(mapping: dict[str, Any]) -> str:
+    """:func:`config_hash` of the configuration whose :func:`to_mapping` is ``mapping`` (when that is at hand)."""
+    text = json.dumps(mapping, sort_keys=True, separators=(",", ":"), allow_nan=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -266,8 +296,28 @@ def parse_overrides(items: list[str]) -> list[tuple[str, Any]]:
     return out
 
 
+def _copy_tree(value: Any) -> Any:
+    """A copy of parsed TOML or JSON data: every table and array copied, the values (immutable) shared; what
+    ``copy.deepcopy`` gives for such data, in a fraction of its time (a sweep copies its base once a case)."""
+    if isinstance(value, dict):
+        return {k: _copy_tree(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_copy_tree(v) for v in value]
+    if isinstance(value, tuple):
+        return tuple(_copy_tree(v) for v in value)
+    if isinstance(value, (str, int, float, bool, type(None))) or not hasattr(value, "__dict__"):
+        return value
+    import copy
+
+    return copy.deepcopy(value)
+
+
 def apply_overrides(
-    data: dict[str, Any], overrides: list[tuple[str, Any]], default_types: dict[str, str] | None = None
+    data: dict[str, Any],
+    overrides: list[tuple[str, Any]],
+    default_types: dict[str, str] | None = None,
+    *,
+    share: bool = False,
 ) -> dict[str, Any]:
     """Return a deep copy of ``data`` with each dotted key set. Integers index lists (``faults.0.time``).
 
@@ -277,10 +327,12 @@ def apply_overrides(
     ``--set controller.k=5 --set controller.type="tsfnn"`` keeps k. ``default_types``: the type of a table that
     names none, by its dotted path (``*`` for a list index: ``"road.segments.*"``), so that a table which leaves
     its type to the default starts afresh too.
-    """
-    import copy
 
-    data = copy.deepcopy(data)
+    ``share``: only the tables and arrays on the way to an overridden key are copied; the rest is ``data``'s own
+    (the same objects), for a caller that only reads the result (a sweep's cases).
+    """
+    data = dict(data) if share else _copy_tree(data)
+    copied = {id(data)}  # with share: the tables and arrays that are the result's own
     overrides = sorted(overrides, key=lambda kv: kv[0].split(".")[-1] != "type")  # stable: type keys first
     for key, value in overrides:
         parts = key.split(".")
@@ -290,20 +342,27 @@ def apply_overrides(
             if isinstance(node, list):
                 if not part.isdigit() or int(part) >= len(node):
                     raise ConfigError(where, f"no list item {part!r} (the list has {len(node)} items)")
+                if share and id(node[int(part)]) not in copied and isinstance(node[int(part)], (dict, list)):
+                    node[int(part)] = type(node[int(part)])(node[int(part)])
+                    copied.add(id(node[int(part)]))
                 node = node[int(part)]
             elif isinstance(node, dict):
                 nxt = node.get(part)
                 if nxt is None:
                     nxt = node[part] = {}
+                    copied.add(id(nxt))
                 elif not isinstance(nxt, (dict, list)):
                     raise ConfigError(where, f"is a value, not a table, cannot set {key}")
+                elif share and id(nxt) not in copied:
+                    nxt = node[part] = type(nxt)(nxt)
+                    copied.add(id(nxt))
                 node = nxt
             else:
                 raise ConfigError(where, "is a value, not a table")
         last = parts[-1]
         # A copy: a table or array value must not be shared with the caller (a later key such as road.seed would
         # write into it; a sweep's grid value is one object for all its cases).
-        value = copy.deepcopy(value)
+        value = _copy_tree(value)
         if last == "type" and isinstance(node, dict):
             table = ".".join("*" if p.isdigit() else p for p in parts[:-1])
             if node.get("type", (default_types or {}).get(table, value)) != value:

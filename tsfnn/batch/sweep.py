@@ -13,7 +13,8 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from ..config import ConfigError, ExperimentConfig, apply_overrides, experiment_from_mapping, read_toml, to_mapping
-from ..configtools import config_hash
+from ..configtools import config_hash, mapping_hash
+from ..progress import Progress
 from ..road import RoadConfig
 
 #: The keys one value of ``seeds`` sets, unless the sweep says ``seed_keys``.
@@ -26,7 +27,7 @@ def _seed_keys_of(base_mapping: dict, layers: list[tuple[str, Any]], seed_keys: 
     if "road.seed" not in seed_keys:
         return seed_keys
     try:
-        road = apply_overrides(base_mapping, layers).get("road") or {}
+        road = apply_overrides(base_mapping, layers, share=True).get("road") or {}
         uses_seed = "seed" in RoadConfig(type=road.get("type", RoadConfig.type)).resolved_keys()
     except (ConfigError, KeyError, TypeError, AttributeError):  # a bad road: the case's own validation names it
         return seed_keys
@@ -34,9 +35,11 @@ def _seed_keys_of(base_mapping: dict, layers: list[tuple[str, Any]], seed_keys: 
 
 
 #: Sweep-file keys.
-#: Cases in one sweep at most: each is validated before anything runs (about 1 ms each), and a typo such as
-#: repeats = 100000000000 must cost an error, not the memory of the machine.
+#: Cases in one sweep at most: each is validated before anything runs (benchmarks/sweep_validation.py), and a typo
+#: such as repeats = 100000000000 must cost an error, not the memory of the machine.
 MAX_CASES = 100_000
+#: A sweep of at least this many cases shows a progress bar while it is validated (``progress``).
+PROGRESS_MIN_CASES = 1000
 
 _SWEEP_KEYS = (
     "base",
@@ -189,8 +192,13 @@ def _lookup(mapping: Any, key: str) -> tuple[bool, Any]:
     return True, node
 
 
-def sweep_from_mapping(data: dict[str, Any], base_dir: Path, *, path: Path | None = None) -> Sweep:
-    """Expand and validate a parsed sweep file; ``base`` is read relative to ``base_dir``. Raises ConfigError."""
+def sweep_from_mapping(
+    data: dict[str, Any], base_dir: Path, *, path: Path | None = None, progress: bool = False
+) -> Sweep:
+    """Expand and validate a parsed sweep file; ``base`` is read relative to ``base_dir``. Raises ConfigError.
+
+    ``progress``: a progress bar on stderr while the cases are validated, for a sweep of at least
+    :data:`PROGRESS_MIN_CASES` cases."""
     if not isinstance(data, dict):
         raise ConfigError("", "a sweep must be a table")
     for key in data:
@@ -264,32 +272,41 @@ def sweep_from_mapping(data: dict[str, Any], base_dir: Path, *, path: Path | Non
         raise ConfigError("seed_keys", "needs seeds or repeats")
 
     total = sum(len(g) for _, _, g in case_specs) * len(grid) * (len(seeds) if seeds is not None else 1)
-    if total > MAX_CASES:  # checked before expanding: validating a case takes about a millisecond
+    if total > MAX_CASES:  # checked before expanding: each case is validated
         raise ConfigError("cases", f"the sweep gives {total:.4g} cases; at most {MAX_CASES} (split it)")
     cases: list[Case] = []
     seen: dict[str, int] = {}
     override_keys: dict[str, None] = {}
+    memo: dict = {}  # the sections the cases share, built once (experiment_from_mapping)
+    shared: dict = {}  # and their mappings, worked out once (to_mapping)
+    bar = Progress("validating", total, unit="cases", enabled=progress and total >= PROGRESS_MIN_CASES)
     for ci, (cname, own, own_grid) in enumerate(case_specs):
         for gpoint in grid:
             for opoint in own_grid:
-                for seed in seeds if seeds is not None else [None]:
-                    layers = set_overrides + gpoint + own + opoint
+                point_layers = set_overrides + gpoint + own + opoint
+                point_seed_keys = _seed_keys_of(base_mapping, point_layers, seed_keys) if seeds is not None else ()
+                for si, seed in enumerate(seeds if seeds is not None else [None]):
+                    layers = point_layers
                     if seed is not None:
-                        layers = layers + [(k, seed) for k in _seed_keys_of(base_mapping, layers, seed_keys)]
+                        layers = layers + [(k, seed) for k in point_seed_keys]
                     overrides: dict[str, Any] = {}
                     for k, v in layers:  # a later layer wins; keep the key in its first position
                         overrides[k] = v
                     where = _describe(cname, ci, len(case_specs), gpoint + opoint, seed)
                     try:
-                        mapping = apply_overrides(base_mapping, list(overrides.items()))
-                        config = experiment_from_mapping(mapping, base_dirs=(base_dir, base.parent))
+                        mapping = apply_overrides(base_mapping, list(overrides.items()), share=True)
+                        config = experiment_from_mapping(mapping, base_dirs=(base_dir, base.parent), memo=memo)
                     except ConfigError as err:
+                        bar.close()
                         raise ConfigError(err.key, f"{err.reason} [in {where}]") from None
-                    canonical = to_mapping(config)
-                    if experiment_from_mapping(canonical) != config:  # the worker rebuilds the config from this
+                    canonical = to_mapping(config, shared)
+                    # The worker rebuilds the config from ``canonical``: checked once a point (the seeds set
+                    # integers, which change no config's shape).
+                    if si == 0 and experiment_from_mapping(canonical, memo=memo) != config:
                         raise RuntimeError(f"tsfnn bug: the resolved config of {where} does not survive to_mapping")
-                    cid = config_hash(config)
+                    cid = mapping_hash(canonical)
                     if cid in seen:
+                        bar.close()
                         other = cases[seen[cid]]
                         raise ConfigError(
                             "cases",
@@ -300,6 +317,8 @@ def sweep_from_mapping(data: dict[str, Any], base_dir: Path, *, path: Path | Non
                     for k in overrides:
                         override_keys.setdefault(k, None)
                     cases.append(Case(cid, cname, overrides, config, canonical, case_keep[ci]))
+                    bar.update(len(cases))
+    bar.close()
     from ..controllers import check_buildable
     from ..vehicles import make_plant
 
@@ -342,11 +361,12 @@ def _describe(cname, ci, n_specs, point, seed) -> str:
     return " ".join(parts[:1]) + (" with " + "; ".join(parts[1:]) if len(parts) > 1 else "")
 
 
-def load_sweep(path: str | Path) -> Sweep:
-    """Read a sweep file and resolve and validate every case. Raises ConfigError (one line, naming the key)."""
+def load_sweep(path: str | Path, *, progress: bool = False) -> Sweep:
+    """Read a sweep file and resolve and validate every case. Raises ConfigError (one line, naming the key).
+    ``progress``: as :func:`sweep_from_mapping`."""
     path = Path(path)
     data = read_toml(path)
-    return sweep_from_mapping(data, path.resolve().parent, path=path)
+    return sweep_from_mapping(data, path.resolve().parent, path=path, progress=progress)
 
 
 def _as_read(raw: dict[str, Any]) -> dict[str, Any]:
