@@ -483,3 +483,50 @@ def test_cases_built_from_shared_sections_are_the_cases_built_alone(tmp_path):
         shared = experiment_from_mapping(apply_overrides(base, list(case.overrides.items()), share=True))
         assert shared == alone
     assert json.dumps(base, sort_keys=True) == before
+
+
+# --------------------------------------------------------------------------------------------- what a folder says
+
+
+def test_a_case_s_traceback_keeps_the_user_s_frames_named_as_imported(tmp_path):
+    """What a case file (a folder one may send) says of a controller that raised: the traceback of a ``reset`` that
+    raised holds the controller's frames alone, and the hint of a ``compute`` that raised names where; each file
+    named relative to the folder it is imported from: no install path, no tsfnn or library frame, no user name."""
+    (tmp_path / "base.toml").write_text('[sim]\nduration = 0.2\n[controller]\ntype = "deep:Deep"\n')
+    (tmp_path / "deep.py").write_text(
+        "def helper(x):\n"
+        "    raise ValueError(f'bad state {x}')\n"
+        "\n"
+        "class Deep:\n"
+        "    def __init__(self, params, plant, control_period):\n"
+        "        self.where = params.get('where', 'compute')\n"
+        "    def reset(self):\n"
+        "        if self.where == 'reset':\n"
+        "            helper(0)\n"
+        "    def compute(self, t, x, u_prev):\n"
+        "        return helper(1)\n"
+    )
+    (tmp_path / "sweep.toml").write_text(
+        'base = "base.toml"\n[[cases]]\nname = "reset"\n"controller.where" = "reset"\n'
+        '[[cases]]\nname = "compute"\n"controller.where" = "compute"\n'
+    )
+    out = tmp_path / "batch"
+    assert run_batch(load_sweep(tmp_path / "sweep.toml"), out, workers=1, progress=False).exit_code == 4
+    cases = {c["name"]: c for c in (json.loads(p.read_text()) for p in (out / "cases").glob("*.json"))}
+    tb = cases["reset"]["traceback"]
+    assert tb.startswith("Traceback (most recent call last; ") and " of tsfnn and libraries left out):\n" in tb
+    assert 'File "deep.py", line 9, in reset' in tb and 'File "deep.py", line 2, in helper' in tb
+    assert tb.count('File "') == 2 and tb.rstrip().endswith("ValueError: bad state 0")
+    assert cases["compute"]["error"].endswith("hint: raised at deep.py:2 in helper")
+    for text in (tb, cases["compute"]["error"]):
+        assert str(tmp_path) not in text and "site-packages" not in text and "tsfnn/" not in text
+
+
+def test_a_traceback_without_user_frames_keeps_where_it_was_raised():
+    from tsfnn.batch.worker import user_traceback
+
+    try:
+        json.loads("{")
+    except ValueError as err:
+        tb = user_traceback(err.with_traceback(err.__traceback__.tb_next))  # the frames of json alone
+    assert tb.count('File "') == 1 and 'File "json/decoder.py"' in tb and tb.rstrip().endswith("(char 1)")

@@ -9,11 +9,14 @@ import functools
 import platform
 import socket
 import subprocess
+import sys
+import sysconfig
 import time
+import traceback
 from pathlib import Path
 from typing import Any
 
-__all__ = ["provenance", "git_commit"]
+__all__ = ["provenance", "git_commit", "import_name", "user_traceback"]
 
 
 def git_commit() -> str | None:
@@ -65,3 +68,41 @@ def provenance(config=None, *, started: bool = False) -> dict[str, Any]:
     if started:
         out["started"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     return out
+
+
+def import_name(filename: str) -> str:
+    """A source file named as it is imported: relative to the deepest ``sys.path`` folder it lies in (``ctl.py``,
+    ``pkg/law.py``, ``numpy/linalg/linalg.py``), else its bare name; what a shared folder says of where code lies,
+    without install paths or user names."""
+    file = Path(filename).resolve()
+    roots = (Path(p).resolve() for p in sys.path if p)
+    inside = [r for r in roots if r in file.parents]
+    return file.relative_to(max(inside, key=lambda r: len(r.parts))).as_posix() if inside else file.name
+
+
+def _library_folders() -> set[Path]:
+    """tsfnn's package, the standard library's and the installed packages' folders."""
+    out = {Path(__file__).resolve().parent}
+    out |= {Path(p).resolve() for k in ("stdlib", "platstdlib", "purelib", "platlib") if (p := sysconfig.get_path(k))}
+    return out
+
+
+def user_traceback(err: BaseException) -> str:
+    """The traceback of ``err`` as a case's record keeps it, for a folder that may be shared: only the frames of the
+    user's code (not tsfnn's, an installed library's or the standard library's; where there is none, the frame that
+    raised), each file by :func:`import_name`, so no install path or user name is in it; its first line says how
+    many frames were left out."""
+    frames = traceback.extract_tb(err.__traceback__)
+    libraries = _library_folders()
+
+    def users(frame) -> bool:
+        file = Path(frame.filename).resolve()
+        return "site-packages" not in file.parts and not any(d == file or d in file.parents for d in libraries)
+
+    kept = [f for f in frames if users(f)] or frames[-1:]
+    for f in kept:
+        f.filename = import_name(f.filename)
+    left = len(frames) - len(kept)
+    head = "Traceback (most recent call last"
+    head += f"; {left} frame{'s' if left != 1 else ''} of tsfnn and libraries left out):\n" if left else "):\n"
+    return head + "".join(traceback.format_list(kept)) + "".join(traceback.format_exception_only(type(err), err))

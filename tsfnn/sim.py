@@ -89,9 +89,11 @@ def _raised(err: Exception, t: float, x, names) -> Divergence:
     """The divergence of a ``compute`` that raised at ``t``: the exception, and where in the controller's code."""
     import traceback
 
+    from .provenance import import_name
+
     frame = traceback.extract_tb(err.__traceback__)[-1]
     reason = f"the controller raised {type(err).__name__}: {err}".replace("\n", " ")
-    hint = f"raised at {frame.filename}:{frame.lineno} in {frame.name}"
+    hint = f"raised at {import_name(frame.filename)}:{frame.lineno} in {frame.name}"  # no install path or user name
     if isinstance(err, ContractError):  # a refused return: where the user's method is, not the check
         reason, hint = f"the controller broke its contract: {err}", f"see {err.hint}" if err.hint else None
     return Divergence(t, tuple(float(v) for v in x), reason, hint=hint, state_names=names)

@@ -9,13 +9,12 @@ import os
 import signal
 import threading
 import time
-import traceback
 from pathlib import Path
 from typing import Any, Callable
 
 from ..config import ConfigError, experiment_from_mapping
 from ..interrupts import from_signal
-from ..provenance import provenance
+from ..provenance import provenance, user_traceback
 
 #: How many times a case is started in all when its worker process dies while running it (an OOM kill, a
 #: segfault in native code, ``os._exit``): after the last, the case is an "error" row saying how the worker died.
@@ -129,7 +128,7 @@ def run_case(
         if from_signal(err):
             raise
         record["error"] = _one_line(f"{type(err).__name__}: {err}")
-        record["traceback"] = traceback.format_exc()
+        record["traceback"] = user_traceback(err)
     record["wall_s"] = time.perf_counter() - t0
     record["provenance"] = provenance(config)  # this worker's: the batch warns when it differs from its own
     record["files"] = files
