@@ -11,7 +11,8 @@
     tsfnn --version
 
 Exit codes: 0 success; 2 invalid input (one line on stderr naming the key and the reason, nothing written);
-3 the simulation diverged (the message gives the time and the state; what was simulated is written);
+3 the simulation diverged or the controller raised (the message gives the time and the state; what was simulated
+is written);
 4 some cases of a batch failed (diverged, raised or timed out: each is a row with its error); 1 some cases of a
 batch were lost (run again with --resume), or a claim of tsfnn check fails or is inconclusive, or tsfnn view
 (or compare --open, after writing) found no display, or the disk is full (one line naming the file; nothing

@@ -373,10 +373,10 @@ def write_report(out_dir: str | Path, *, max_rate_hz: float | None = None, trust
     if paired:
         lines += [
             "",
-            f"## Paired with `{ref}` on the same seed",
+            f"## Paired with {markdown.code(ref)} on the same seed",
             "",
-            f"Each line's cases paired with `{ref}`'s that share the seed keys"
-            f" ({', '.join(f'`{k}`' for k in s['seed_keys'])}) at the same swept values: the mean of the per-pair"
+            f"Each line's cases paired with {markdown.code(ref)}'s that share the seed keys"
+            f" ({', '.join(map(markdown.code, s['seed_keys']))}) at the same swept values: the mean of the per-pair"
             " ratios, its 95 % BCa bootstrap interval, and the share of pairs below the baseline (the statistic of"
             " `tsfnn check`, docs/claims.md; `–` where the cases do not pair or the baseline's value is 0).",
             "",
