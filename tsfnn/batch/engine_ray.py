@@ -126,20 +126,29 @@ SHIP_MAX_BYTES = 1_000_000
 
 
 def _python_files_of(modules, into: Path) -> list[str]:
-    """What Ray ships for ``modules`` (:func:`tsfnn.controllers.shipped_modules`): a module file as it is; of a
-    package folder, a copy in ``into`` of its Python files alone, never a dotfile or anything under a dot-folder
+    """What Ray ships for ``modules`` (:func:`tsfnn.controllers.shipped_modules`): a module file, and the package
+    of FMU files tsfnn made (:func:`tsfnn.controllers.fmu.files_package`), as they are; of a package folder, a copy
+    in ``into`` of its Python files alone, never a dotfile or anything under a dot-folder
     (``.env``, ``.git``), ``__pycache__``, a symbolic link, another file (data, notes) or one over
     :data:`SHIP_MAX_BYTES`. Says on stderr, in one line, what it ships and what it leaves out."""
     shipped: list[str] = []
     left: list[str] = []
     size = 0
     out = []
+    from ..controllers.fmu import SHIPPED_PACKAGE
+
     for module in modules:
         src = Path(module)
         if not src.is_dir():
             out.append(module)
             shipped.append(src.name)
             size += src.stat().st_size
+            continue
+        if src.name == SHIPPED_PACKAGE and src.parent.name.startswith("tsfnn-ship-"):  # tsfnn's copy of FMU files
+            out.append(module)
+            files = sorted(p for p in src.iterdir() if p.is_file())
+            shipped += [f"{src.name}/{p.name}" for p in files]
+            size += sum(p.stat().st_size for p in files)
             continue
         dest = into / src.name
         for folder, dirs, files in os.walk(src):
