@@ -12,6 +12,8 @@ from tsfnn.config import PlantConfig, experiment_from_mapping
 from tsfnn.controllers import lqr, skyhook
 from tsfnn.sim import simulate
 
+X0 = [0.02, 0.02, 0.02, 0.02]  # the paper's initial state (m, m/s, m, m/s)
+
 PLANT = PlantConfig()
 PASSIVE = analysis.LinearController.static(np.zeros(4))
 ISO_C = {"type": "iso8608", "road_class": "C", "speed": 20.0, "seed": 0}
@@ -111,7 +113,9 @@ def test_hinf_eigenvalues_predict_the_growth_of_the_faulted_loop():
 
 
 def test_measured_welch_responses_match_the_analytic_ones_on_an_iso_road():
-    cfg = experiment_from_mapping({"controller": {"type": "lqr"}, "road": ISO_C, "sim": {"duration": 20.0}})
+    cfg = experiment_from_mapping(
+        {"controller": {"type": "lqr"}, "road": ISO_C, "sim": {"duration": 20.0, "initial_state": X0}}
+    )
     traj = simulate(cfg)
     f, H, coh = analysis.measured_response(traj, t_start=2.0)
     lin = analysis.linear_controller(cfg.controller, PLANT)

@@ -20,10 +20,12 @@ from tsfnn.recording import write_recording
 from tsfnn.runfolder import write_run
 from tsfnn.sim import simulate
 
+X0 = [0.02, 0.02, 0.02, 0.02]  # the paper's initial state (m, m/s, m, m/s)
+
 rerun_chunk = pytest.importorskip("rerun.chunk")
 
 BASE = {
-    "sim": {"duration": 1.0},
+    "sim": {"duration": 1.0, "initial_state": X0},
     "road": {"type": "bump", "start": 0.3},
     "faults": [{"time": 0.6, "K_a_factor": 50.0, "K_t_factor": 50.0}],
 }

@@ -9,11 +9,15 @@ from tsfnn.controllers.base import Controller
 from tsfnn.road import make_road
 from tsfnn.sim import simulate
 
+X0 = [0.02, 0.02, 0.02, 0.02]  # the paper's initial state (m, m/s, m, m/s)
+
 ROCK = {"type": "bump", "start": 0.1, "height": 0.03, "length": 0.3, "speed": 20.0}
 
 
 def _config(duration=0.2):
-    return experiment_from_mapping({"controller": {"type": "passive"}, "sim": {"duration": duration}, "road": ROCK})
+    return experiment_from_mapping(
+        {"controller": {"type": "passive"}, "sim": {"duration": duration, "initial_state": X0}, "road": ROCK}
+    )
 
 
 class _Previewing(Controller):

@@ -13,6 +13,8 @@ from tsfnn.controllers import controller_config_from_mapping, hinf
 from tsfnn.metrics import compute_metrics
 from tsfnn.sim import simulate
 
+X0 = [0.02, 0.02, 0.02, 0.02]  # the paper's initial state (m, m/s, m, m/s)
+
 control = pytest.importorskip("control")
 slycot = pytest.importorskip("slycot")
 
@@ -113,7 +115,9 @@ def test_the_discrete_law_reads_travel_and_the_mean_acceleration_of_the_last_per
 def test_hinf_lowers_the_iso_weighted_acceleration_below_passive_on_class_c():
     out = {}
     for name in ("passive", "hinf"):
-        cfg = experiment_from_mapping({"controller": {"type": name}, "road": ISO_C, "sim": {"duration": 20.0}})
+        cfg = experiment_from_mapping(
+            {"controller": {"type": name}, "road": ISO_C, "sim": {"duration": 20.0, "initial_state": X0}}
+        )
         traj = simulate(cfg)
         assert traj.divergence is None
         out[name] = compute_metrics(traj, cfg)["ddzs_wk_rms_mps2"]
@@ -168,7 +172,7 @@ def test_the_loop_with_the_fast_law_is_the_loop_with_the_law_as_written():
         {
             "controller": {"type": "hinf"},
             "road": {"type": "iso8608", "road_class": "C", "speed": 20.0, "seed": 3},
-            "sim": {"duration": 3.0},
+            "sim": {"duration": 3.0, "initial_state": X0},
         }
     )
     fast = simulate(cfg)

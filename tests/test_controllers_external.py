@@ -18,6 +18,7 @@ from tsfnn.sim import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 GROUNDHOOK = ROOT / "examples" / "groundhook"
+X0 = [0.02, 0.02, 0.02, 0.02]  # the paper's initial state (m, m/s, m, m/s)
 
 SKYHOOK_COPY = '''
 from dataclasses import dataclass
@@ -54,7 +55,7 @@ def _experiment(folder: Path, controller: str, duration: float = 0.5, module: st
     if module is not None:
         (folder / f"{name}.py").write_text(textwrap.dedent(module))
     path = folder / "exp.toml"
-    path.write_text(f"[sim]\nduration = {duration}\n\n[controller]\n{controller}\n")
+    path.write_text(f"[sim]\nduration = {duration}\ninitial_state = {X0}\n\n[controller]\n{controller}\n")
     return path
 
 
@@ -306,7 +307,7 @@ def test_a_controller_object_given_to_simulate_is_named_by_its_class(tmp_path):
 
         from tsfnn.config import PlantConfig
 
-        cfg = experiment_from_mapping({"sim": {"duration": 0.2}})
+        cfg = experiment_from_mapping({"sim": {"duration": 0.2, "initial_state": X0}})
         obj = objmod.Skyhook(type("P", (), {"c_sky": 100.0})(), PlantConfig(), 0.001)
         traj = simulate(cfg, controller=obj)
         assert traj.config.controller.TYPE == "objmod:Skyhook" and cfg.controller.TYPE == "tsfnn"

@@ -24,6 +24,8 @@ from tsfnn import _numba  # noqa: E402
 from tsfnn.controllers import linear_kernel  # noqa: E402
 from tsfnn.controllers.fuzzy_neural import kernel as grid_kernel  # noqa: E402
 
+X0 = [0.02, 0.02, 0.02, 0.02]  # the paper's initial state (m, m/s, m, m/s)
+
 PAPER = Path(__file__).resolve().parents[1] / "experiments" / "paper.toml"
 
 pytestmark = pytest.mark.skipif(
@@ -78,7 +80,11 @@ def _assert_identical(a, b):
 
 
 def _cfg(**sections):
-    base = {"controller": {"type": "tsfnn"}, "sim": {"duration": 1.0}, "road": {"type": "bump", "height": 0.05}}
+    base = {
+        "controller": {"type": "tsfnn"},
+        "sim": {"duration": 1.0, "initial_state": X0},
+        "road": {"type": "bump", "height": 0.05},
+    }
     base.update(sections)
     return experiment_from_mapping(base)
 
@@ -88,7 +94,7 @@ def test_paper_scenario_with_its_fault_is_bit_identical(monkeypatch, spy):
     cfg = experiment_from_mapping(
         {
             "controller": {"type": "tsfnn"},
-            "sim": {"duration": 10.5},
+            "sim": {"duration": 10.5, "initial_state": X0},
             "faults": [{"time": 10.0, "K_a_factor": 50.0, "K_t_factor": 50.0}],
         }
     )
@@ -132,12 +138,18 @@ def test_progress_is_reported_and_changes_nothing(monkeypatch, spy):
     [
         # semi-implicit Euler with a x20000 tire spring is unstable at 0.5 ms: the state leaves the limit
         (
-            {"sim": {"duration": 0.5, "integrator": "Euler"}, "faults": [{"time": 0.1, "K_t_factor": 20000.0}]},
+            {
+                "sim": {"duration": 0.5, "integrator": "Euler", "initial_state": X0},
+                "faults": [{"time": 0.1, "K_t_factor": 20000.0}],
+            },
             "exceeds sim.divergence_limit",
         ),
         # a x1e15 tire: MuJoCo's acceleration check fires (and MuJoCo resets the state) before the limit
         (
-            {"sim": {"duration": 0.5, "divergence_limit": 1e300}, "faults": [{"time": 0.1, "K_t_factor": 1e15}]},
+            {
+                "sim": {"duration": 0.5, "divergence_limit": 1e300, "initial_state": X0},
+                "faults": [{"time": 0.1, "K_t_factor": 1e15}],
+            },
             "mjWARN_BADQACC",
         ),
     ],
@@ -170,7 +182,10 @@ def test_nan_command_stops_both_loops(monkeypatch, spy):
 @pytest.mark.parametrize(
     "sections",
     [
-        {"controller": {"type": "tsfnn", "implementation": "reference"}, "sim": {"duration": 0.01}},
+        {
+            "controller": {"type": "tsfnn", "implementation": "reference"},
+            "sim": {"duration": 0.01, "initial_state": X0},
+        },
         {"controller": {"type": "tsfnn", "membership": "triangular"}},
         {"controller": {"type": "tsfnn", "rules": "diagonal"}},
         {"controller": {"type": "passive"}},
@@ -227,9 +242,21 @@ ISO_C = {"type": "iso8608", "road_class": "C", "speed": 20.0, "seed": 3}
 @pytest.mark.parametrize(
     "sections, diverges",
     [
-        ({"sim": {"duration": 1.0}}, False),
-        ({"sim": {"duration": 2.0}, "faults": [{"time": 1.0, "K_a_factor": 50.0, "K_t_factor": 50.0}]}, False),
-        ({"sim": {"duration": 0.5, "integrator": "Euler"}, "faults": [{"time": 0.1, "K_t_factor": 20000.0}]}, True),
+        ({"sim": {"duration": 1.0, "initial_state": X0}}, False),
+        (
+            {
+                "sim": {"duration": 2.0, "initial_state": X0},
+                "faults": [{"time": 1.0, "K_a_factor": 50.0, "K_t_factor": 50.0}],
+            },
+            False,
+        ),
+        (
+            {
+                "sim": {"duration": 0.5, "integrator": "Euler", "initial_state": X0},
+                "faults": [{"time": 0.1, "K_t_factor": 20000.0}],
+            },
+            True,
+        ),
     ],
     ids=["healthy", "x50-fault", "state-limit"],
 )
@@ -268,7 +295,9 @@ def test_the_compiled_linear_step_is_the_numpy_law_to_rounding(monkeypatch):
     assert not fast.xk.any() and not fast.signals().any()
     assert fast.compute(0.0, x, 0.0) == pytest.approx(ref.compute(0.0, x, 0.0), rel=1e-12)  # no x_prev after reset
 
-    cfg = experiment_from_mapping({"controller": {"type": "hinf"}, "road": ISO_C, "sim": {"duration": 2.0}})
+    cfg = experiment_from_mapping(
+        {"controller": {"type": "hinf"}, "road": ISO_C, "sim": {"duration": 2.0, "initial_state": X0}}
+    )
     a = sim_mod.simulate(cfg, controller=ref)
     monkeypatch.setattr(hinf_mod.NUMBA, "enabled", True)
     b = sim_mod.simulate(cfg)

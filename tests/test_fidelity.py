@@ -6,6 +6,8 @@ import pytest
 from tsfnn.config import ConfigError, experiment_from_mapping
 from tsfnn.sim import BUMP_COLUMN, COLUMNS, MEASURED_COLUMNS, simulate
 
+X0 = [0.02, 0.02, 0.02, 0.02]  # the paper's initial state (m, m/s, m, m/s)
+
 TAU = 1.0 / 60.0  # s, a hydraulic actuator
 
 
@@ -24,7 +26,7 @@ def scenario(**sections):
     data = {
         "controller": {"type": "skyhook"},
         "road": {"type": "sine", "amplitude": 0.01, "frequency": 2.0},
-        "sim": {"duration": 0.6},
+        "sim": {"duration": 0.6, "initial_state": X0},
         "faults": [{"time": 0.3, "K_a_factor": 50.0, "K_t_factor": 50.0}],
     }
     data.update(sections)
@@ -113,7 +115,9 @@ def test_delay_rate_limit_and_lag_compose():
 
 def test_sensor_noise_has_the_configured_std_and_the_seed_fixes_it():
     std = np.array([1e-3, 1e-2, 2e-3, 2e-2])
-    cfg = experiment(sensors={"noise_std": std.tolist()}, controller={"type": "passive"}, sim={"duration": 5.0})
+    cfg = experiment(
+        sensors={"noise_std": std.tolist()}, controller={"type": "passive"}, sim={"duration": 5.0, "initial_state": X0}
+    )
     a, b = simulate(cfg), simulate(cfg)
     # sampled at every control step (1 ms): 5000 samples, held for two physics rows each
     err = np.column_stack([a[m][::2] - a[c][::2] for m, c in zip(MEASURED_COLUMNS, ("z_s", "dz_s", "z_u", "dz_u"))])
@@ -125,7 +129,9 @@ def test_sensor_noise_has_the_configured_std_and_the_seed_fixes_it():
         assert a[c].tobytes() == b[c].tobytes()
     other = simulate(
         experiment(
-            sensors={"noise_std": std.tolist()}, controller={"type": "passive"}, sim={"duration": 5.0, "seed": 1}
+            sensors={"noise_std": std.tolist()},
+            controller={"type": "passive"},
+            sim={"duration": 5.0, "seed": 1, "initial_state": X0},
         )
     )
     assert other["z_s_meas"].tobytes() != a["z_s_meas"].tobytes()
@@ -186,7 +192,7 @@ def test_a_wheel_that_lifts_off_shows_zero_normal_force_not_a_negative_one():
     base = dict(
         road=road,
         controller={"type": "passive"},
-        sim={"duration": 0.5},
+        sim={"duration": 0.5, "initial_state": X0},
         faults=[{"time": 0.1, "K_a_factor": 50.0, "K_t_factor": 50.0}],
     )
     tendon = simulate(experiment_from_mapping(base))

@@ -32,13 +32,15 @@ from tsfnn.metrics import (
 from tsfnn.sim import COLUMNS, Trajectory
 from tsfnn.trajectory import vehicle_columns
 
+X0 = [0.02, 0.02, 0.02, 0.02]  # the paper's initial state (m, m/s, m, m/s)
+
 DT = 0.0005  # s
 
 
 def config(duration: float = 20.0, faults=(), **plant):
     return experiment_from_mapping(
         {
-            "sim": {"duration": duration, "dt": DT},
+            "sim": {"duration": duration, "dt": DT, "initial_state": X0},
             "plant": plant,
             "controller": {"type": "passive"},
             "faults": [dict(f) for f in faults],
@@ -323,7 +325,7 @@ def test_metrics_of_a_real_run():
 
     cfg = experiment_from_mapping(
         {
-            "sim": {"duration": 2.0},
+            "sim": {"duration": 2.0, "initial_state": X0},
             "controller": {"type": "passive"},
             "road": {"type": "bump", "height": 0.03, "length": 0.3, "start": 0.5, "speed": 20.0},
             "faults": [{"time": 1.0, "K_t_factor": 2.0}],
@@ -351,7 +353,7 @@ def main_cases():
     metrics as the main branch computed them at 8d85122 (before the vehicle metrics)."""
     cfg = experiment_from_mapping(
         {
-            "sim": {"duration": 20.0, "dt": 0.0005},
+            "sim": {"duration": 20.0, "dt": 0.0005, "initial_state": X0},
             "controller": {"type": "passive"},
             "faults": [{"time": 10.05, "K_a_factor": 50.0, "K_t_factor": 50.0}],
         }

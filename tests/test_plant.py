@@ -25,7 +25,9 @@ def passive(**sections):
 
 def test_passive_response_equals_matrix_exponential_across_a_fault():
     # K_a and K_t x50 at 0.5 s; over 1.5 s the MuJoCo response is expm of eq. (4), piecewise.
-    cfg = passive(sim={"duration": 1.5}, faults=[{"time": 0.5, "K_a_factor": 50.0, "K_t_factor": 50.0}])
+    cfg = passive(
+        sim={"duration": 1.5, "initial_state": list(X0)}, faults=[{"time": 0.5, "K_a_factor": 50.0, "K_t_factor": 50.0}]
+    )
     traj = simulate(cfg)
     A0, _, _ = plant_matrices(cfg.plant)
     A1, _, _ = plant_matrices(cfg.plant, {"K_a": 50.0, "K_t": 50.0})
@@ -79,7 +81,9 @@ def test_force_input_matches_B_of_eq4():
 
 def test_normal_force_obeys_eq2_with_the_current_coefficients():
     cfg = passive(
-        sim={"duration": 1.0}, road={"type": "sine"}, faults=[{"time": 0.5, "K_t_factor": 50.0, "C_t_factor": 2.0}]
+        sim={"duration": 1.0, "initial_state": list(X0)},
+        road={"type": "sine"},
+        faults=[{"time": 0.5, "K_t_factor": 50.0, "C_t_factor": 2.0}],
     )
     traj = simulate(cfg)
     p = cfg.plant
@@ -90,7 +94,7 @@ def test_normal_force_obeys_eq2_with_the_current_coefficients():
 
 
 def test_body_acceleration_is_the_state_derivative():
-    cfg = passive(sim={"duration": 0.3}, road={"type": "sine"})
+    cfg = passive(sim={"duration": 0.3, "initial_state": list(X0)}, road={"type": "sine"})
     traj = simulate(cfg)
     A, B, E = plant_matrices(cfg.plant)
     xdot = traj.state @ A.T + np.column_stack([traj["z_r"], traj["dz_r"]]) @ E.T
@@ -140,7 +144,7 @@ def test_every_model_element_is_named_and_stepping_warns_nothing():
         {
             "controller": {"type": "constant", "force": 5000.0},
             "road": {"type": "sine"},
-            "sim": {"duration": 1.0},
+            "sim": {"duration": 1.0, "initial_state": list(X0)},
             "faults": [{"time": 0.5, "K_a_factor": 50.0, "K_t_factor": 50.0}],
         }
     )
@@ -161,7 +165,11 @@ def test_keyframe_is_the_papers_initial_state():
 
 
 def test_same_config_gives_a_bit_identical_trajectory():
-    cfg = passive(sim={"duration": 0.5}, road={"type": "sine"}, faults=[{"time": 0.2, "K_a_factor": 50.0}])
+    cfg = passive(
+        sim={"duration": 0.5, "initial_state": list(X0)},
+        road={"type": "sine"},
+        faults=[{"time": 0.2, "K_a_factor": 50.0}],
+    )
     a, b = simulate(cfg), simulate(cfg)
     for c in COLUMNS:
         assert a[c].tobytes() == b[c].tobytes(), c
@@ -169,7 +177,10 @@ def test_same_config_gives_a_bit_identical_trajectory():
 
 def test_divergence_stops_the_run_and_keeps_what_was_simulated():
     # Semi-implicit Euler with a x20000 tire spring is unstable at 0.5 ms (omega dt = 4.7 > 2): it must stop, not crash.
-    cfg = passive(sim={"duration": 2.0, "integrator": "Euler"}, faults=[{"time": 0.1, "K_t_factor": 20000.0}])
+    cfg = passive(
+        sim={"duration": 2.0, "integrator": "Euler", "initial_state": list(X0)},
+        faults=[{"time": 0.1, "K_t_factor": 20000.0}],
+    )
     traj = simulate(cfg)
     assert traj.divergence is not None
     assert 0.1 <= traj.divergence.time_s < 2.0
@@ -185,7 +196,7 @@ def test_control_period_holds_the_force():
     cfg = experiment_from_mapping(
         {
             "controller": {"type": "constant", "force": 100.0, "start": 0.0101},
-            "sim": {"duration": 0.03, "control_period": 0.005},
+            "sim": {"duration": 0.03, "control_period": 0.005, "initial_state": list(X0)},
             "road": {"type": "flat"},
         }
     )

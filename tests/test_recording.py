@@ -14,10 +14,12 @@ from tsfnn.plant import QuarterCar
 from tsfnn.recording import NoDisplayError, recording_path, view, write_recording
 from tsfnn.sim import simulate
 
+X0 = [0.02, 0.02, 0.02, 0.02]  # the paper's initial state (m, m/s, m, m/s)
+
 rerun_chunk = pytest.importorskip("rerun.chunk")
 
 SHORT = {
-    "sim": {"duration": 2.0},
+    "sim": {"duration": 2.0, "initial_state": X0},
     "controller": {"type": "passive"},
     "road": {"type": "sine"},
     "faults": [{"time": 1.0, "K_a_factor": 50.0, "K_t_factor": 50.0}],
@@ -162,7 +164,7 @@ def test_rrd_verify_passes(run):
 
 
 def test_controller_internals_and_identification_error(tmp_path):
-    config = experiment_from_mapping({**SHORT, "sim": {"duration": 0.2}})
+    config = experiment_from_mapping({**SHORT, "sim": {"duration": 0.2, "initial_state": X0}})
     traj = simulate(config)
     n = len(traj)
     rng = np.random.default_rng(0)

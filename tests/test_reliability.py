@@ -172,7 +172,7 @@ def test_same_config_same_metrics_bit_for_bit():
     from tsfnn.metrics import compute_metrics
 
     cfg = experiment_from_mapping(
-        {"controller": {"type": "passive"}, "road": {"type": "sine"}, "sim": {"duration": 0.5}}
+        {"controller": {"type": "passive"}, "road": {"type": "sine"}, "sim": {"duration": 0.5, "initial_state": X0}}
     )
     a, b = compute_metrics(simulate(cfg), cfg), compute_metrics(simulate(cfg), cfg)
     assert a.keys() == b.keys()
@@ -215,6 +215,8 @@ import pyarrow.parquet as pq
 
 from tsfnn.cli import main as cli_main
 from tsfnn.diagnostics import diagnose, stability_hint
+
+X0 = [0.02, 0.02, 0.02, 0.02]  # the paper's initial state (m, m/s, m, m/s)
 
 PAPER = ROOT / "experiments" / "paper.toml"
 
@@ -711,7 +713,7 @@ def test_divergence_hint_names_omega_dt_against_the_integrator_limit():
         cfg = experiment_from_mapping(
             {
                 "controller": {"type": "passive"},
-                "sim": {"duration": 0.05, "dt": 0.0005, "integrator": integrator},
+                "sim": {"duration": 0.05, "dt": 0.0005, "integrator": integrator, "initial_state": X0},
                 "faults": [{"time": 0.0, "K_t_factor": 20000.0}],
             }
         )
@@ -727,7 +729,7 @@ def test_divergence_hint_uses_the_coefficients_in_force_at_that_time():
     cfg = experiment_from_mapping(
         {
             "controller": {"type": "passive"},
-            "sim": {"integrator": "Euler"},
+            "sim": {"integrator": "Euler", "initial_state": X0},
             "faults": [{"time": 1.0, "K_t_factor": 20000.0}],
         }
     )
@@ -776,7 +778,7 @@ def test_a_diverging_batch_case_stores_the_hint():
         "x",
         {
             "controller": {"type": "passive"},
-            "sim": {"duration": 0.05, "integrator": "Euler"},
+            "sim": {"duration": 0.05, "integrator": "Euler", "initial_state": X0},
             "faults": [{"time": 0.0, "K_t_factor": 20000.0}],
         },
     )
@@ -916,7 +918,7 @@ def test_same_config_same_trajectory_bit_for_bit_with_every_non_ideal_section():
     cfg = experiment_from_mapping(
         {
             "controller": {"type": "tsfnn", "rules": "diagonal"},
-            "sim": {"duration": 0.2, "seed": 7},
+            "sim": {"duration": 0.2, "seed": 7, "initial_state": X0},
             "road": {"type": "iso8608", "n_harmonics": 100, "seed": 3},
             "actuator": {"time_constant": 0.01, "rate_limit": 1e5, "delay": 0.002},
             "sensors": {"noise_std": [1e-4, 1e-3, 1e-4, 1e-3], "delay": 0.001},

@@ -13,6 +13,8 @@ from tsfnn.config import experiment_from_mapping, to_mapping
 from tsfnn.runfolder import trajectory_table
 from tsfnn.sim import simulate
 
+X0 = [0.02, 0.02, 0.02, 0.02]  # the paper's initial state (m, m/s, m, m/s)
+
 matplotlib.use("Agg")
 
 
@@ -91,7 +93,7 @@ def test_a_category_axis_one_legend_and_a_table_relative_to_passive():
 def test_the_side_by_side_figures_name_the_seed_they_show(tmp_path):
     rows = {}
     for name in ("passive", "skyhook"):
-        cfg = experiment_from_mapping({"sim": {"duration": 0.05}, "controller": {"type": name}})
+        cfg = experiment_from_mapping({"sim": {"duration": 0.05, "initial_state": X0}, "controller": {"type": name}})
         case = f"case_{name}"
         (tmp_path / "cases" / case).mkdir(parents=True)
         pq.write_table(trajectory_table(simulate(cfg), cfg), tmp_path / "cases" / case / "trajectory.parquet")

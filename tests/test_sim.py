@@ -10,6 +10,8 @@ from tsfnn.config import experiment_from_mapping
 from tsfnn.controllers.base import Controller
 from tsfnn.sim import Simulation, simulate
 
+X0 = [0.02, 0.02, 0.02, 0.02]  # the paper's initial state (m, m/s, m, m/s)
+
 SENSORS = {"noise_std": [1e-4, 1e-3, 1e-4, 1e-3], "quantization": [1e-5, 1e-4, 1e-5, 1e-4], "delay": 0.002}
 
 
@@ -140,6 +142,6 @@ def test_a_run_steps_on_one_blas_thread_and_restores_the_pool():
                 seen.append(blas_threads())
             return 0.0
 
-    simulate(experiment_from_mapping({"sim": {"duration": 0.01}}), controller=Probe())
+    simulate(experiment_from_mapping({"sim": {"duration": 0.01, "initial_state": X0}}), controller=Probe())
     assert before and seen[0] == [1] * len(seen[0])
     assert blas_threads() == before

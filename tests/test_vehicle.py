@@ -13,6 +13,8 @@ from tsfnn.linear_model import plant_matrices
 from tsfnn.plant import QuarterCar
 from tsfnn.sim import simulate
 
+X0 = [0.02, 0.02, 0.02, 0.02]  # the paper's initial state (m, m/s, m, m/s)
+
 
 def test_the_linear_model_names_its_channels_and_follows_a_fault():
     car = QuarterCar(PlantConfig(), SimConfig())
@@ -62,7 +64,7 @@ def test_per_corner_on_the_quarter_car_is_the_controller_itself(controller):
     cfg = experiment_from_mapping(
         {
             "controller": controller,
-            "sim": {"duration": 0.5},
+            "sim": {"duration": 0.5, "initial_state": X0},
             "road": {"type": "bump", "start": 0.1, "height": 0.03},
             "faults": [{"time": 0.3, "K_a_factor": 50.0}],
         }

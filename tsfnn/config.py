@@ -76,8 +76,10 @@ class SimConfig:
     dt: float = 0.0005  # physics step, s
     control_period: float = 0.001  # s, an integer multiple of dt
     integrator: Literal["RK4", "Euler", "implicitfast", "implicit"] = "RK4"
-    # the quarter car's [z_s m, dz_s m/s, z_u m, dz_u m/s]; a vehicle's state_names (tsfnn.vehicles), e.g. 14 numbers
-    initial_state: tuple[float, ...] = (0.02, 0.02, 0.02, 0.02)
+    # the quarter car's [z_s m, dz_s m/s, z_u m, dz_u m/s]; a vehicle's state_names (tsfnn.vehicles), e.g. 14 numbers;
+    # unset: at rest, zeros as many as the vehicle's state (ExperimentConfig fills them in). The paper's x0 =
+    # [0.02, 0.02, 0.02, 0.02] is stated by experiments/paper.toml.
+    initial_state: tuple[float, ...] | None = None
     seed: int = 0
     divergence_limit: float = 10.0  # m or m/s: |state| beyond this stops the run as diverged
 
@@ -446,6 +448,10 @@ def _default_controller():
     return default_controller_config()
 
 
+#: The length of each vehicle's state vector (``sim.initial_state``): positions, then their rates.
+STATE_LENGTH = {"quarter_car": 4, "half_car": 8, "full_car": 14}
+
+
 @dataclass(frozen=True)
 class ExperimentConfig:
     """A whole experiment: what :func:`tsfnn.sim.simulate` needs, nothing else."""
@@ -477,6 +483,11 @@ class ExperimentConfig:
         if self.metrics == MetricsConfig():
             drop.add("metrics")
         return tuple(k for k in keys if k not in drop)
+
+    def __post_init__(self) -> None:
+        if self.sim.initial_state is None:  # at rest: as many zeros as the vehicle's state has
+            at_rest = (0.0,) * STATE_LENGTH.get(self.vehicle.type, 4)
+            object.__setattr__(self, "sim", dataclasses.replace(self.sim, initial_state=at_rest))
 
     def validate(self) -> None:
         """The checks across sections, so that a bad case is refused before anything is stepped (a sweep too)."""
@@ -514,7 +525,7 @@ class ExperimentConfig:
         """What the half and full car do not do (yet), refused by name; the state's length; the faults' corners."""
         kind = self.vehicle.type
         corners = CORNERS[kind]
-        n_state = {"quarter_car": 4, "half_car": 8, "full_car": 14}[kind]
+        n_state = STATE_LENGTH[kind]
         what = {
             "quarter_car": "[z_s, dz_s, z_u, dz_u]",
             "half_car": "[z, theta, z_u_f, z_u_r] and their rates",

@@ -443,7 +443,8 @@ def write_report(out_dir: str | Path, *, max_rate_hz: float | None = None, trust
             lines += [f"### {title}", ""]
             lines += [f"![{p.stem}]({p.relative_to(out_dir).as_posix()})" for p in paths]
             lines.append("")
-    lines += _kept_section(out_dir, rrd, kept, notes, max_rate_hz)
+    line_labels = {r["case_id"]: r["_label"] for r in rows}
+    lines += _kept_section(out_dir, rrd, kept, notes, max_rate_hz, line_labels)
     lines += _frequency_section(out_dir, s["groups"], trust)
     report = out_dir / "report.md"
     atomic_write_text(report, "\n".join(lines).rstrip() + "\n")
@@ -656,8 +657,11 @@ def _corner_figure(s: dict[str, Any], ok: list[dict], per_corner: dict, colour: 
 MAX_COMPARISONS = 12
 
 
-def _kept_section(out_dir: Path, rrd: Path | None, kept: list, notes: list[str], max_rate_hz) -> list[str]:
-    """The comparison recording's link and how to open it, the kept cases by label, the cases left out."""
+def _kept_section(
+    out_dir: Path, rrd: Path | None, kept: list, notes: list[str], max_rate_hz, line_labels: dict[str, str]
+) -> list[str]:
+    """The comparison recording's link and how to open it, the kept cases by the label of their line in the tables
+    and plots (``line_labels``, by case id) with their name in the recording, the cases left out."""
     if not kept and not notes:
         return []
     lines = ["", "## Kept cases and the comparison recording", ""]
@@ -676,10 +680,18 @@ def _kept_section(out_dir: Path, rrd: Path | None, kept: list, notes: list[str],
         for c in kept:
             files = [f"[{f.name}](cases/{c.case_id}/{f.name})" for f in sorted((out_dir / c.source).glob("*"))]
             colour = "#{:02x}{:02x}{:02x}".format(*c.color)
+            label = line_labels.get(c.case_id, c.label)
             body.append(
-                [c.label, markdown.code(colour), markdown.code(c.case_id), c.status, markdown.Raw(", ".join(files))]
+                [
+                    label,
+                    markdown.code(colour),
+                    markdown.code(c.case_id),
+                    c.label,
+                    c.status,
+                    markdown.Raw(", ".join(files)),
+                ]
             )
-        lines += markdown.table(["label", "colour", "case_id", "status", "kept files"], body)
+        lines += markdown.table(["label", "colour", "case_id", "in the recording", "status", "kept files"], body)
         lines.append("")
     if notes:
         lines += ["Left out of the comparison:", ""] + [f"- {markdown.escape(n)}" for n in notes] + [""]
