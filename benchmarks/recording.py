@@ -35,6 +35,7 @@ from tsfnn.recording import write_recording  # noqa: E402
 from tsfnn.sim import simulate  # noqa: E402
 
 PAPER = {
+    "sim": {"initial_state": [0.02, 0.02, 0.02, 0.02]},  # the paper's x0 (m, m/s, m, m/s)
     "road": {
         "type": "sequence",
         "segments": [
