@@ -106,6 +106,26 @@ def test_bad_values_get_one_line_errors_naming_the_key(overrides, key, words):
     assert words in message
 
 
+def test_an_index_into_a_list_the_experiment_does_not_have_is_named(tmp_path):
+    # An experiment without faults: faults.0 is an item of an empty list, said as road.segments.5 is.
+    plain = tmp_path / "plain.toml"
+    plain.write_text("[sim]\nduration = 1.0\n")
+    with pytest.raises(ConfigError) as info:
+        load_experiment(plain, ["faults.0.K_t_factor=10"])
+    assert str(info.value) == "faults.0: no list item '0' (the list has 0 items)"
+
+
+def test_experiments_start_from_rest_unless_they_say_so(tmp_path):
+    plain = tmp_path / "plain.toml"
+    plain.write_text("[sim]\nduration = 1.0\n")
+    assert load_experiment(plain).sim.initial_state == (0.0, 0.0, 0.0, 0.0)
+    full = tmp_path / "full.toml"
+    full.write_text('[vehicle]\ntype = "full_car"\n')
+    assert load_experiment(full).sim.initial_state == (0.0,) * 14
+    # the paper states its x0 (m, m/s, m, m/s)
+    assert load_experiment(PAPER).sim.initial_state == (0.02, 0.02, 0.02, 0.02)
+
+
 def test_missing_and_broken_files_are_config_errors(tmp_path):
     with pytest.raises(ConfigError, match="file not found"):
         load_experiment(tmp_path / "nope.toml")
