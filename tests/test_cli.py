@@ -152,3 +152,17 @@ def test_run_summary_names_a_vehicles_comfort_metrics(tmp_path, capsys):
     assert cli([*args, "--no-figures"]) == 0
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert "seat_av_mps2 = " in line and "ddtheta_we_rms_radps2 = " in line and "zs_rms_m" not in line
+
+
+def test_an_interrupted_run_says_nothing_was_written(tmp_path, capsys, monkeypatch):
+    import tsfnn.sim
+    from tsfnn.cli import main as cli
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tsfnn.sim, "simulate", interrupted)
+    out = tmp_path / "run"
+    assert cli(["run", str(PAPER), "--out", str(out), "--quiet"]) == 130
+    assert capsys.readouterr().err.strip().splitlines()[-1] == "tsfnn: interrupted; nothing written"
+    assert not out.exists()

@@ -16,7 +16,8 @@ is written);
 4 some cases of a batch failed (diverged, raised or timed out: each is a row with its error); 1 some cases of a
 batch were lost (run again with --resume), or a claim of tsfnn check fails or is inconclusive, or tsfnn view
 (or compare --open, after writing) found no display, or the disk is full (one line naming the file; nothing
-half-written is left); 130 interrupted by a signal to tsfnn (what finished is kept).
+half-written is left); 130 interrupted by a signal to tsfnn (a run writes nothing, a batch keeps the cases that
+finished).
 """
 
 from __future__ import annotations
@@ -387,11 +388,12 @@ def _cmd_view(args) -> int:
     return _open(rrd)
 
 
-def run_main(command: Callable[[], int], prog: str = "tsfnn") -> int:
+def run_main(command: Callable[[], int], prog: str = "tsfnn", interrupted: str = "interrupted") -> int:
     """``command()`` with the command line's error handling: a ConfigError is one line on stderr naming the key
-    (exit 2), Ctrl-C exit 130. The repository's table scripts (experiments/*.py) run their ``main`` through it.
-    While it runs, a Ctrl-C raises :class:`tsfnn.interrupts.Interrupted`, so that a KeyboardInterrupt that a
-    controller's code raises is that run's failure (exit 3), not an interruption."""
+    (exit 2), Ctrl-C exit 130 with the line ``interrupted`` (what the command leaves behind). The repository's
+    table scripts (experiments/*.py) run their ``main`` through it. While it runs, a Ctrl-C raises
+    :class:`tsfnn.interrupts.Interrupted`, so that a KeyboardInterrupt that a controller's code raises is that run's
+    failure (exit 3), not an interruption."""
     from .interrupts import signals_as_interrupts
 
     try:
@@ -401,7 +403,7 @@ def run_main(command: Callable[[], int], prog: str = "tsfnn") -> int:
         print(f"{prog}: error: {err}", file=sys.stderr)
         return EXIT_INVALID
     except KeyboardInterrupt:
-        print(f"{prog}: interrupted; finished work is kept", file=sys.stderr)
+        print(f"{prog}: {interrupted}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except OSError as err:
         from .io import is_disk_full
@@ -411,6 +413,13 @@ def run_main(command: Callable[[], int], prog: str = "tsfnn") -> int:
         where = getattr(err, "path", None) or err.filename or "a file"
         print(f"{prog}: error: {where}: no space left on device; nothing half-written is left", file=sys.stderr)
         return EXIT_DISK_FULL
+
+
+#: What Ctrl-C leaves behind, by command (the others: the files they finished, each whole).
+_INTERRUPTED = {
+    "run": "interrupted; nothing written",
+    "batch": "interrupted; the finished cases are kept (--resume runs the rest)",
+}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -423,7 +432,8 @@ def main(argv: list[str] | None = None) -> int:
         "compare": _cmd_compare,
         "view": _cmd_view,
     }
-    return run_main(lambda: commands[args.command](args))
+    message = _INTERRUPTED.get(args.command, "interrupted")
+    return run_main(lambda: commands[args.command](args), interrupted=message)
 
 
 if __name__ == "__main__":
