@@ -142,6 +142,27 @@ def test_frequency_figure_is_written(tmp_path):
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_the_frequency_figures_legend_is_inside_the_figure():
+    # A report's labels (controller and plant state) on one column of axes: the legend lies wholly inside the
+    # figure, below the axes (it was cut off at both edges).
+    import matplotlib.pyplot as plt
+
+    f = np.logspace(-1, 1.5, 50)
+    H = analysis.frequency_response(PLANT, PASSIVE, f)
+    curves = [
+        {"label": f"{name}, ISO C, seed 0 ({style})", "column": "nominal", "f_hz": f, "H": H, "style": style}
+        for name in ("passive", "skyhook", "lqr", "backstepping", "hinf")
+        for style in ("analytic", "measured")
+    ]
+    fig = analysis._frequency_fig(curves, (0.1, 30.0), "Road to body acceleration")
+    renderer = fig.canvas.get_renderer()
+    legend = fig.legends[0].get_window_extent(renderer)
+    assert len(fig.legends) == 1
+    assert 0 <= legend.x0 and legend.x1 <= fig.bbox.width and 0 <= legend.y0
+    assert all(ax.get_tightbbox(renderer).y0 >= legend.y1 - 1.0 for ax in fig.axes)
+    plt.close(fig)
+
+
 def test_mpc_is_analysed_by_its_unconstrained_gain():
     pytest.importorskip("osqp")
     from tsfnn.controllers import mpc

@@ -244,14 +244,24 @@ def frequency_figure(curves: list[dict], path, f_range_hz=(0.1, 30.0), title: st
     """|H| of the three outputs over road displacement, one column per plant state.
 
     ``curves``: dicts with ``label``, ``column`` (e.g. "nominal", "K_a, K_t x50"), ``f_hz``, ``H`` (name -> complex)
-    and ``style`` ("analytic": a line, "measured": dots). Written atomically as PNG.
+    and ``style`` ("analytic": a line, "measured": dots). Written atomically as PNG, the legend whole inside it.
     """
+    import matplotlib.pyplot as plt
+
+    from .io import atomic_path
+
+    fig = _frequency_fig(curves, f_range_hz, title)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+
+
+def _frequency_fig(curves: list[dict], f_range_hz, title: str):
+    """The figure of :func:`frequency_figure`: its legend below the axes in as many columns as fit the width."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from .io import atomic_path
 
     columns = list(dict.fromkeys(c["column"] for c in curves))
     fig, axes = plt.subplots(3, len(columns), figsize=(5.5 * len(columns), 9), sharex=True, squeeze=False)
@@ -280,13 +290,21 @@ def frequency_figure(curves: list[dict], path, f_range_hz=(0.1, 30.0), title: st
     for ax in axes.ravel():
         for h, lab in zip(*ax.get_legend_handles_labels()):
             handles.setdefault(lab, h)
-    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=4, fontsize=8, frameon=False)
     if title:
         fig.suptitle(title)
-    fig.tight_layout(rect=(0, 0.02 + 0.025 * ((len(handles) + 3) // 4), 1, 1))
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    renderer = fig.canvas.get_renderer()
+    ncol = max(1, min(4, len(handles)))
+    while True:  # the widest row of labels that fits the figure
+        legend = fig.legend(
+            list(handles.values()), list(handles), loc="lower center", ncol=ncol, fontsize=8, frameon=False
+        )
+        box = legend.get_window_extent(renderer)
+        if box.width <= 0.98 * fig.bbox.width or ncol == 1:
+            break
+        legend.remove()
+        ncol -= 1
+    fig.tight_layout(rect=(0, (box.height + 4.0) / fig.bbox.height, 1, 1))  # the axes above the legend
+    return fig
 
 
 #: Bands of the RMS gain tables: name -> (f_lo, f_hi) Hz (body, comfort and wheel-hop ranges of the quarter car).
