@@ -441,3 +441,21 @@ def test_a_comparison_of_vehicles(tmp_path):
     t, level = _column(entities, "/markers/F_z_fl/fault", "Scalars:scalars")
     np.testing.assert_allclose(t, [0.7])
     assert level[0][0] == pytest.approx(static_tire_load(c1, "fl"))
+
+
+def test_the_kept_case_table_labels_rows_as_the_reports_lines(tmp_path):
+    # Named cases over two seeds: a row is labelled by its line's name ("soft"), its name in the recording beside it.
+    (tmp_path / "base.toml").write_text('[sim]\nduration = 0.2\n[road]\ntype = "iso8608"\nroad_class = "C"\n')
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(
+        'base = "base.toml"\nkeep = "trajectories"\nseeds = [0, 1]\nseed_keys = ["road.seed"]\n'
+        '[[cases]]\nname = "soft"\n"controller.type" = "passive"\n'
+        '[[cases]]\nname = "firm"\n"controller.type" = "skyhook"\n'
+    )
+    out = tmp_path / "batch"
+    run_batch(load_sweep(sweep), out, workers=1, progress=False)
+    assert cli_main(["report", str(out)]) == 0
+    kept = (out / "report.md").read_text().split("## Kept cases")[1].split("\n\n")[2].splitlines()
+    assert kept[0].startswith("| label | colour | case_id | in the recording |"), kept[0]
+    rows = [line.split(" | ")[0].lstrip("| ") for line in kept[2:]]
+    assert sorted(rows) == ["firm", "firm", "soft", "soft"], kept
