@@ -309,3 +309,37 @@ def test_the_gym_policy_example_runs(tmp_path):
     errors = [line for line in again.stderr.splitlines() if "error" in line]  # after the 2 s run's cut-off warning
     assert again.returncode == 2 and len(errors) == 1 and "does not re-run" in errors[0], again.stderr
     assert not (tmp_path / "again").exists()
+
+
+def test_the_environment_declares_rgb_array_and_rl_libraries_make_it_without_a_warning():
+    import warnings
+
+    assert tsfnn.envs.SuspensionEnv.metadata["render_modes"] == ["rgb_array"]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env = gymnasium.make("tsfnn/Suspension-v0", experiment=PAPER, overrides=SHORT, render_mode="rgb_array")
+    assert [str(w.message) for w in caught] == [] and env.render_mode == "rgb_array"
+    assert env.unwrapped.metadata["render_fps"] == 1000  # a frame a step: a 1 ms control period
+    with pytest.raises(ConfigError, match="render_mode: must be one of"):
+        tsfnn.envs.SuspensionEnv(PAPER, SHORT, render_mode="ansi")
+
+
+def test_rgb_array_renders_the_mujoco_scene_off_screen():
+    # In a fresh process: MuJoCo chooses its OpenGL platform (EGL here, no display) when it is imported.
+    code = (
+        "import gymnasium, numpy as np, tsfnn.envs\n"
+        f"env = gymnasium.make('tsfnn/Suspension-v0', experiment={str(PAPER)!r}, overrides={{'sim.duration': 0.05}},"
+        " render_mode='rgb_array', width=320, height=240)\n"
+        "env.reset()\n"
+        "env.step(np.array([0.5], np.float32))\n"
+        "a = env.render()\n"
+        "print(a.shape, a.dtype, len(np.unique(a.reshape(-1, 3), axis=0)))\n"
+        "env.close()\n"
+    )
+    env = {**__import__("os").environ, "MUJOCO_GL": "egl"}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    if r.returncode != 0 and ("EGL" in r.stderr or "OpenGL" in r.stderr):
+        pytest.skip(f"no off-screen OpenGL here: {r.stderr.strip().splitlines()[-1]}")
+    assert r.returncode == 0, r.stderr
+    shape, dtype, colours = r.stdout.rsplit(" ", 2)
+    assert (shape, dtype) == ("(240, 320, 3)", "uint8") and int(colours) > 10  # a scene, not a blank frame

@@ -349,7 +349,9 @@ def apply_overrides(
             elif isinstance(node, dict):
                 nxt = node.get(part)
                 if nxt is None and parts[i + 1].isdigit():  # an index into a list the experiment does not have
-                    raise ConfigError(f"{where}.{parts[i + 1]}", f"no list item {parts[i + 1]!r} (the list has 0 items)")
+                    raise ConfigError(
+                        f"{where}.{parts[i + 1]}", f"no list item {parts[i + 1]!r} (the list has 0 items)"
+                    )
                 if nxt is None:
                     nxt = node[part] = {}
                     copied.add(id(nxt))

@@ -108,16 +108,48 @@ class Agent:
 
 
 class SuspensionEnv(gym.Env):
-    metadata = {"render_modes": []}
+    """The quarter car's closed loop, one control period a step, the agent's action the force (the module's
+    docstring says what the observation, action, reward and ``info`` are).
+
+    Parameters
+    ----------
+    experiment : str, Path or ExperimentConfig
+        The experiment file (or a loaded config): plant, road, faults, non-idealities, ``sim.duration``.
+    overrides : mapping or list of str, optional
+        ``--set`` overrides applied when loading the file (``{"sim.duration": 2.0}`` or ``["sim.duration=2"]``).
+    reward : mapping, optional
+        Weights and scales of the reward's terms overriding :data:`DEFAULT_REWARD`.
+    render_mode : {None, "rgb_array"}, optional
+        ``"rgb_array"``: :meth:`render` returns the MuJoCo scene as an (height, width, 3) uint8 array, drawn
+        off screen by ``mujoco.Renderer`` as Gymnasium's MuJoCo environments draw theirs (on a machine without a
+        display set ``MUJOCO_GL=egl``, or ``osmesa``, before importing mujoco).
+    width, height : int, optional
+        The image's size in pixels (480 x 480).
+    """
+
+    metadata = {"render_modes": ["rgb_array"]}
 
     def __init__(
         self,
         experiment: str | Path | ExperimentConfig = None,
         overrides: Mapping[str, Any] | list[str] | None = None,
         reward: Mapping[str, float] | None = None,
+        render_mode: str | None = None,
+        width: int = 480,
+        height: int = 480,
     ):
         if experiment is None:
             raise ConfigError("experiment", "give the experiment file (or an ExperimentConfig)")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigError(
+                "render_mode", f"must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
+            )
+        for key, value in (("width", width), ("height", height)):
+            if not (isinstance(value, int) and value > 0):
+                raise ConfigError(key, f"must be a whole number of pixels > 0, got {value!r}")
+        self.render_mode = render_mode
+        self._size = (height, width)
+        self._renderer = self._renderer_model = self._camera = None
         if isinstance(experiment, ExperimentConfig):
             if overrides:
                 raise ConfigError("overrides", "apply overrides when loading the experiment, not to a config")
@@ -161,6 +193,8 @@ class SuspensionEnv(gym.Env):
         self._sim: Simulation | None = None
         self._agent = Agent()
         self._held = self._agent.held
+        # one frame a step: a control period (Gymnasium's MuJoCo environments set render_fps so too)
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.config.sim.control_period)}
 
     # ------------------------------------------------------------------------------------------ gymnasium
 
@@ -267,6 +301,39 @@ class SuspensionEnv(gym.Env):
             u += u_log(k)
         m = k1 - k0
         return comfort / m, travel / m, tire / m, u / m
+
+    def render(self):
+        """The scene at the end of the last step as an (height, width, 3) uint8 RGB array, seen from the side
+        (``render_mode="rgb_array"``); None, with Gymnasium's warning, without a render mode."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render mode: make the environment with render_mode='rgb_array'")
+            return None
+        if self._sim is None:
+            raise RuntimeError("call reset() before render()")
+        import mujoco
+
+        plant = self._sim.plant
+        if self._renderer is None or self._renderer_model is not plant.model:  # a new episode's plant
+            self.close()
+            try:
+                self._renderer = mujoco.Renderer(plant.model, *self._size)
+            except (mujoco.FatalError, RuntimeError) as err:  # no OpenGL context: a machine without a display
+                raise RuntimeError(
+                    f"cannot render off screen ({err}); on a machine without a display set MUJOCO_GL=egl (or osmesa) "
+                    "before mujoco is imported"
+                ) from None
+            self._renderer_model = plant.model
+            self._camera = camera = mujoco.MjvCamera()
+            mujoco.mjv_defaultFreeCamera(plant.model, camera)
+            camera.azimuth, camera.elevation, camera.distance = 90.0, -10.0, 3.0  # deg, deg, m: the side view
+        self._renderer.update_scene(plant.data, camera=self._camera)
+        return self._renderer.render()
+
+    def close(self):
+        """Free the renderer (the environment can render again after it)."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
 
     # ------------------------------------------------------------------------------------------ tsfnn
 
