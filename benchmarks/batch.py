@@ -7,9 +7,9 @@ The cases are the paper scenario (experiments/paper.toml, the T-S FNN controller
 so they cost the same and differ in id (``sim.seed`` does not change the paper scenario's physics). Each
 measurement runs a whole batch into a fresh folder, pool start-up and
 result writing included, as a user sees it; the forkserver is started (and its imports paid) once by a warm-up
-batch first, the way a long batch pays it once. Target (issue 6): speed-up >= 1.8 on 2 workers.
+batch first, the way a long batch pays it once. Target: speed-up >= 1.8 on 2 workers.
 
-``--whole-process``: the user's view of a short batch, start-up included (issue 16). ``tsfnn batch`` of N paper
+``--whole-process``: the user's view of a short batch, start-up included. ``tsfnn batch`` of N paper
 cases on one worker as a process of its own (Python start, imports, the forkserver and its warm-up, the result
 files) against a process of the bare loop doing the same steps (``import mujoco, numpy``, the model, N x the run's
 ``mj_step`` calls with the road joint written before each, nothing else). The two alternate, ``--rounds`` times

@@ -10,7 +10,7 @@ Prints steps per second of
 and their ratio (closed-loop time / bare time, each row measured alternately with its own bare loops so that both
 see the same machine load), for the paper scenario, for the ``grid``
 (3125 rules) and ``diagonal`` (5 rules) rule bases, and for 5, 20 and 80 s runs (the cost should grow linearly).
-Then the issue's measure: N paper cases in one process after a warm-up (total / N against the bare loop), and the
+Then the batch measure: N paper cases in one process after a warm-up (total / N against the bare loop), and the
 same through ``tsfnn.batch.run_batch`` on 1 and 2 workers (pool start, result files and all, as a user sees it);
 the memory of a run (tracemalloc peak against the trajectory's own bytes, for 5, 20 and 80 s, and the peak RSS
 over repeated 80 s runs); the fast controller against ``implementation = "reference"`` over the 20 s paper run.

@@ -7,7 +7,7 @@ folders (trajectory.parquet, signals.parquet, config.resolved.toml) and then tim
 warm-up first), what ``tsfnn compare RUN_DIR... --out FILE.rrd`` does: read the folders
 (``run_folder_cases``) and write the comparison (``write_comparison``). Each repeat is alternated with the bare
 MuJoCo loop of the same 20 s scenario (``benchmarks/closed_loop.bare_loop_s``), so the figure that travels between
-machines and loads is the ratio to it. Targets (issue 15): the file under 60 MB, written in under 10 s. Exit code 1
+machines and loads is the ratio to it. Targets: the file under 60 MB, written in under 10 s. Exit code 1
 when one is missed. The load (``uptime``) is printed beside the figures.
 """
 

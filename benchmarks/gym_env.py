@@ -6,7 +6,7 @@ Each episode (``reset`` included: the run's set-up, the road sampled) is alterna
 model, road and duration, benchmarks/closed_loop.bare_loop_s: write the road joint and ``mj_step``, nothing else),
 so that both see the same load; a row's ratio is the median over --repeats pairs of episode / bare, in CPU time of
 the thread (``time.thread_time``: what the other engineers' processes on a shared machine do not inflate) and in
-wall time (what a user waits; noisy under load), with the range of the CPU ratios. The target of issue 13: at most
+wall time (what a user waits; noisy under load), with the range of the CPU ratios. The target: at most
 2.5x. The load average is printed beside.
 
 Rows, from the environment itself outward:
@@ -25,7 +25,7 @@ stacks (``make``'s and ``make``'s with ``TimeLimit``) around an environment whos
 Measured with the held action in the compiled loop (main at ec41b10; 2 cores shared with other work, load average
 1.35; 20 s, 5 repeats), CPU time: ``env.unwrapped`` 1.56x (1.56-1.57), ``gymnasium.make`` 1.58x (1.49-1.69), with
 ``TimeLimit`` 1.78x (1.45-2.54); wall time 1.57-1.80x (at load 4.3 on the branch: 1.70x, 1.65x, 1.67x). The
-issue's target, 2.5x, is met (before: 2.83x, 2.85x, 2.88x at load 2.3-3.8). The wrappers cost 0.3-0.7 us per
+target, 2.5x, is met. The wrappers cost 0.3-0.7 us per
 step (``TimeLimit`` 0.4 us more). Where the time goes, adding one part at a time (a step is one control period, two
 physics steps in the paper's experiment; load 3.3-4.3, medians of 3): the rows in the compiled loop run whole
 0.82-0.85x (the physics alone: ``mj_step`` from C without the Python bare loop's own overhead), cut into one chunk

@@ -12,7 +12,7 @@ Measured in one warm process (mujoco and rerun imported, one warm-up run first),
     t_sim   simulate(config)
     t_rec   write_recording(traj, config, path) of that run
 overhead = t_rec / t_sim. The one-time cost of ``import rerun`` in a fresh interpreter is printed separately: a
-``tsfnn run`` that records pays it once per process. Targets (issue 5): overhead <= 30 %, file <= 20 MB.
+``tsfnn run`` that records pays it once per process. Targets: overhead <= 30 %, file <= 20 MB.
 Exit code 1 when a target is missed.
 """
 

@@ -8,7 +8,7 @@ T-S FNN of the paper unless ``--set`` says otherwise), on the T-S FNN's numpy pa
 README's main command installs) and, when numba is installed, with ``TSFNN_NUMBA`` unset (the default: numba only for
 runs of at least ``NUMBA_MIN_PERIODS`` control periods, so this run stays on numpy) and with numba forced
 (``TSFNN_NUMBA=1``: the start-up a long run pays), and prints the best wall time of each and their ratio to the bare
-process (the target of issue 16: within 2.5x), with the load average beside it (the
+process (target: within 2.5x), with the load average beside it (the
 machine is shared; only the ratio of the same run means anything). One untimed run of each first, so the numba
 cache is built and the files are in the page cache. ``--imports`` adds the ten slowest imports of one run of each
 (``python -X importtime``).

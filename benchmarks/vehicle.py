@@ -1,4 +1,4 @@
-"""Speed of the half or full car's 20 s scenario against the bare MuJoCo loop of the same model (issue 17's target:
+"""Speed of the half or full car's 20 s scenario against the bare MuJoCo loop of the same model (target:
 3x for the full car, passive and per-corner T-S FNN).
 
     python benchmarks/vehicle.py [--vehicle full_car|half_car] [--repeats 3] [TYPE ...]
@@ -13,7 +13,7 @@ Measured on branch vehicle (004accf and on main ec41b10 + 2 commits; one BLAS th
 load average 2.7-3.7), CPU-time ratio, best of 3, the range of two sessions: full car per-corner T-S FNN
 2.44-2.53x (four 3125-rule kernels and mj_step in the compiled loop, tsfnn._numba's Corners kind; it was 4.23x in
 the Python loop), passive 2.12-2.16x, skyhook 1.71-2.29x (the Python loop); half car per-corner T-S FNN
-1.89-2.44x, passive 2.15-2.30x. The issue's 3x is met by all of them. Where the per-corner
+1.89-2.44x, passive 2.15-2.30x. The 3x target is met by all of them. Where the per-corner
 T-S FNN's time goes now: the four kernels, about as much as the physics (their four 250 KB models are streamed
 through the cache every control period), and mj_step itself, slower in the run than in the bare loop (the kernels
 evict its data); no Python per row. On this machine mj_step's own cost differs by up to 2x from one process to the

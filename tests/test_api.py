@@ -1,4 +1,4 @@
-"""The public API: tsfnn.__all__ and every example of docs/api.md, run as it stands (issue 13)."""
+"""The public API: tsfnn.__all__ and every example of docs/api.md, run as it stands."""
 
 import re
 import subprocess

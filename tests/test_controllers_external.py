@@ -1,4 +1,4 @@
-"""Controllers from outside tsfnn: import paths, entry points, their parameters, their errors (issue 13)."""
+"""Controllers from outside tsfnn: import paths, entry points, their parameters, their errors."""
 
 import importlib.metadata
 import json

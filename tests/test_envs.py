@@ -1,4 +1,4 @@
-"""The Gymnasium environment tsfnn/Suspension-v0 (issue 13): the same loop, one control period per step."""
+"""The Gymnasium environment tsfnn/Suspension-v0: the same loop, one control period per step."""
 
 import subprocess
 import sys
@@ -284,7 +284,7 @@ def test_bad_arguments_are_config_errors_naming_the_key(kwargs, key):
 
 
 def test_a_half_or_full_car_is_a_config_error_naming_the_vehicle():
-    pytest.importorskip("tsfnn.vehicles")  # (issue 17's vehicles)
+    pytest.importorskip("tsfnn.vehicles")  # the half and full car
     with pytest.raises(ConfigError) as err:
         gymnasium.make("tsfnn/Suspension-v0", experiment=ROOT / "experiments" / "half_car.toml")
     assert err.value.key == "vehicle.type" and "'half_car'" in err.value.reason

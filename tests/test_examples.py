@@ -1,4 +1,4 @@
-"""The examples run as their READMEs say, and give the output they show (issue 13)."""
+"""The examples run as their READMEs say, and give the output they show."""
 
 import json
 import re

@@ -1,4 +1,4 @@
-"""The non-ideal plant (issue 9): each non-ideality at zero strength is the ideal run, and each against theory."""
+"""The non-ideal plant: each non-ideality at zero strength is the ideal run, and each against theory."""
 
 import numpy as np
 import pytest

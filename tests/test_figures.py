@@ -199,7 +199,7 @@ def test_half_car_figures_are_written(tmp_path):
 
 
 def test_figures_of_a_real_half_car_run():
-    pytest.importorskip("tsfnn.vehicles")  # the half and full car (issue 17)
+    pytest.importorskip("tsfnn.vehicles")  # the half and full car
     from tsfnn.figures import static_tire_load, vehicle_figures
 
     cfg = experiment_from_mapping(

@@ -1,4 +1,4 @@
-"""No traceback for any input (issue 18.2): hypothesis over the numeric keys of [sim] and [road], in run and batch.
+"""No traceback for any input: hypothesis over the numeric keys of [sim] and [road], in run and batch.
 
 Every value either is refused before anything runs (exit 2, one line naming a key) or runs: exit 0 with every file
 of the run folder, or exit 3 (diverged, the rows kept). In a batch the same values make a sweep that is refused, or

@@ -1,4 +1,4 @@
-"""The package's import graph has no cycles (issue 16.3).
+"""The package's import graph has no cycles.
 
 A short AST scan over ``tsfnn/``: every ``import`` and ``from ... import`` of a tsfnn module, at module level or inside
 a function, is an edge; only imports under ``if TYPE_CHECKING:`` are left out (they never run). Imports by string

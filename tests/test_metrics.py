@@ -444,7 +444,7 @@ def test_we_filter_on_a_sine_scales_it_by_we(method, f):
 
 
 def vehicle_config(kind: str, duration: float = 40.0):
-    """The ExperimentConfig of a passive half or full car (the issue's sedan) of ``duration`` s at DT."""
+    """The ExperimentConfig of a passive half or full car (the default sedan) of ``duration`` s at DT."""
     n_state = 14 if kind == "full_car" else 8
     return experiment_from_mapping(
         {

@@ -395,7 +395,7 @@ def test_a_cut_vehicle_run_is_recorded(vehicle_runs, tmp_path):
 def test_a_real_full_car_run_is_recorded(tmp_path):
     """A short MuJoCo full-car run (skyhook on each corner, a bump, the rear-right springs x50): the pose, the
     wheels and the springs of the recording follow its columns; only rr's coils change, at the fault."""
-    pytest.importorskip("tsfnn.vehicles")  # the half and full car (issue 17)
+    pytest.importorskip("tsfnn.vehicles")  # the half and full car
     from scipy.spatial.transform import Rotation
 
     from tsfnn.recording import WHEEL_RADIUS_M, corner_positions

@@ -203,7 +203,7 @@ def test_out_that_is_a_file_is_a_clean_error(tmp_path):
     assert target.read_text() == "keep me"
 
 
-# ============================================================================================ issue 8, extended
+# ============================================================================================ extended
 # Every test below is named in a row of docs/reliability.md.
 
 import json
@@ -864,7 +864,7 @@ def test_a_tsfnn_run_killed_with_sigkill_leaves_absent_or_whole_files(tmp_path):
 
 
 def test_every_writer_uses_atomic_path():
-    # The audit of issue 8, kept true: no module writes an output file except through tsfnn.io.
+    # The audit, kept true: no module writes an output file except through tsfnn.io.
     for mod in ("runfolder", "figures", "recording", "batch", "report"):
         package = ROOT / "tsfnn" / mod  # tsfnn/batch/ is a package: its modules together
         files = sorted(package.glob("*.py")) if package.is_dir() else [package.with_suffix(".py")]

@@ -1,4 +1,4 @@
-"""Reports that cannot mislead (issue 18.5): undefined metrics as marked gaps, constants left out, categories as
+"""Reports that cannot mislead: undefined metrics as marked gaps, constants left out, categories as
 categories, one legend, the seed named, a table relative to passive."""
 
 import json

@@ -399,7 +399,7 @@ def test_the_right_track_is_exact_on_both_paths_and_its_derivative_is_exact():
 def test_a_rear_wheel_sees_the_front_track_delayed_at_negative_times_too():
     """sample_track(t - lag) on the grid (negative times first) is the front profile ``lag`` later."""
     dt, speed = 0.0005, 20.0
-    lag = 2.814 / speed  # s, (a + b) / speed of the issue's sedan, not a whole number of steps
+    lag = 2.814 / speed  # s, (a + b) / speed of the default sedan, not a whole number of steps
     road = make(
         type="sequence",
         speed=speed,

@@ -1,4 +1,4 @@
-"""A run folder a user can trust: one run per folder, whole or nothing, re-runnable, self-describing (issue 18)."""
+"""A run folder a user can trust: one run per folder, whole or nothing, re-runnable, self-describing."""
 
 import json
 import re

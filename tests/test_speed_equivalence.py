@@ -3,7 +3,7 @@
 The reference (``implementation = "reference"``) is eq. (9) and (12) written out rule by rule. The fast paths
 reorder sums (Kronecker form, deferred rank-1 updates flushed as one BLAS-3 product; the numba kernel's symmetric
 mode rounds entry (b, a) of each update as entry (a, b)), so they agree to rounding:
-1e-12 is the bound the issue sets for the paper run. ``backend`` "numpy" forces the fallback that runs where numba
+1e-12 is the bound set for the paper run. ``backend`` "numpy" forces the fallback that runs where numba
 is not installed; "numba" is skipped there.
 """
 

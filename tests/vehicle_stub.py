@@ -1,5 +1,5 @@
 """Half- and full-car trajectories built by hand from the linear small-angle model (scipy), with the contract's
-columns (issue 17), for the recording and figure tests: a 3 cm bump under the left track, the rear wheels seeing it
+columns, for the recording and figure tests: a 3 cm bump under the left track, the rear wheels seeing it
 (a + b) / speed later, a skyhook-like force per corner, and a x50 suspension and tire spring at one corner."""
 
 from __future__ import annotations

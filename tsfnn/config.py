@@ -310,7 +310,7 @@ class VehicleConfig:
     sprung mass and half the pitch inertia on one front and one rear wheel of the per-axle values (``I_xx``, the
     tracks and ``seat_y`` mean nothing there).
 
-    The defaults are the issue's 7-DOF sedan: m_s 1460 kg, I_xx 460, I_yy 2460 kg m^2, a 1.011 m, b 1.803 m, track
+    The defaults are a 7-DOF mid-size sedan: m_s 1460 kg, I_xx 460, I_yy 2460 kg m^2, a 1.011 m, b 1.803 m, track
     1.51 m, m_us 40 / 35.5 kg, K_a 19960 / 17500 N/m, C_a 1290 / 1690 N s/m, K_t 175500 N/m. The set is the one
     commonly reproduced from Ikenaga, Lewis, Campos and Davis, "Active suspension control of ground vehicle based on
     a full-vehicle model" (American Control Conference, 2000); it was not checked against that paper's table here.

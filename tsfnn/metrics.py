@@ -55,8 +55,8 @@ ident_err_end_ratio             the same divided by ||A||_F
 duration_s                      rows x dt
 ==============================  =================================================================================
 
-Vehicles (``[vehicle] type`` half_car or full_car, or their columns; :func:`vehicle_metrics`). From the columns of
-issue 17 (CONTRACT17): the chassis' ddz (m/s^2, the centre of gravity's, gravity removed), ddtheta, ddphi
+Vehicles (``[vehicle] type`` half_car or full_car, or their columns; :func:`vehicle_metrics`). From the vehicles'
+columns: the chassis' ddz (m/s^2, the centre of gravity's, gravity removed), ddtheta, ddphi
 (rad/s^2), and per corner c (fl, fr, rl, rr; the half car's f, r) z_s_c, z_u_c, F_z_c, u_c. The seat is the point
 (seat_x, seat_y) of ``[vehicle]`` (m, forward and left of the CG), whose vertical acceleration is
 ddz - seat_x ddtheta + seat_y ddphi (small angles). The half car has no roll: its ``ddphi_*`` are left out.
@@ -546,7 +546,7 @@ def static_tire_loads_N(vehicle, kind: str) -> dict[str, float]:
 
 
 def vehicle_metrics(traj, config, *, wk_method: str = "bilinear") -> dict[str, float]:
-    """The half car's and the full car's metrics (module docstring, "Vehicles") from the CONTRACT17 columns of
+    """The half car's and the full car's metrics (module docstring, "Vehicles") from the vehicle columns of
     ``traj`` and ``config.vehicle`` (seat_x, seat_y, masses and geometry for the static tire loads) and
     ``config.sim.dt``."""
     kind = vehicle_type(traj, config)

@@ -14,7 +14,7 @@ at run time and re-anchors the rest length so that the static preload stays: the
 old rest length would add about 192 kN at once (49 m_s g; the tire spring 211 kN more). That keeps the faulted
 plant eq. (4) with the new coefficients.
 
-The non-ideal plant (issue 9, ``docs/fidelity.md``) is built by editing the MJCF with :class:`mujoco.MjSpec` before
+The non-ideal plant (``docs/fidelity.md``) is built by editing the MJCF with :class:`mujoco.MjSpec` before
 compiling (MuJoCo fixes ``na`` and the history buffer at compile time); with every section at its default the model
 is compiled from the file exactly as before:
 

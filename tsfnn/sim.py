@@ -106,7 +106,7 @@ def fault_label(factors: dict[str, float], corner="all") -> str:
 
 
 def corner_roads(road, vehicle, corners: tuple[str, ...]):
-    """``sample(c, t) -> (z_r, dz_r)``: the road under wheel c at times t (CONTRACT of issue 17): the front wheels
+    """``sample(c, t) -> (z_r, dz_r)``: the road under wheel c at times t: the front wheels
     at t, the rear ones at t - (a + b) / speed; fl, rl (and the half car's wheels) on the left track, fr, rr on the
     right one (``Road.sample_track``)."""
     lag = vehicle.rear_lag_s

@@ -11,7 +11,7 @@ Readings taken (the original is not at hand in full; these are documented choice
 ------------------------------------------------------------------------------------------------------
 - Force input. The original designs through the hydraulic actuator's pressure and spool dynamics; the paper (and
   the MuJoCo model) has a force actuator, so the backstepping stops at the force: two steps instead of four.
-- Nominal plant. The controller cancels the nominal K_a and C_a; it does not know of the fault (issue 4).
+- Nominal plant. The controller cancels the nominal K_a and C_a; it does not know of the fault.
 - Bandwidth function. Even, smooth, increasing in |travel| and *bounded* (the loop is sampled at 1 kHz, an
   unbounded bandwidth would be a sampled-data instability):
 

@@ -83,7 +83,7 @@ the whole car: the quarter car's blocks repeated at every corner c, nothing else
     plant    the vehicle, fs_c = ActNom u_c on actuator c
     outputs  e1_c = Wact u_c,  e2_c = Wab ab_c,  e3_c = Wsd sd_c,  y1_c = sd_c + Wd2 d2_c,  y2_c = ab_c + Wd3 d3_c
 
-grouped (every corner's d1, then d2, d3, u; every corner's e1, e2, e3, y1, y2). The choices the issue leaves open:
+grouped (every corner's d1, then d2, d3, u; every corner's e1, e2, e3, y1, y2). The choices left open:
 
 - *Comfort outputs*: ab_c, the vertical acceleration of the chassis point above corner c, J_s,c ddq (J_s: the
   small-angle lever arms, z - x_c theta + y_c phi), not heave, pitch and roll. It is the quarter car's ab at each
