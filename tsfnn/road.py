@@ -112,7 +112,7 @@ ISO8608_BAND = (0.011, 2.83)
 _WAVINESS = 2.0
 #: The two wheel tracks of :meth:`Road.sample_track`.
 TRACKS = ("left", "right")
-#: m, the distance between the tracks when neither the road nor the vehicle gives one (the default sedan of ``[vehicle]``).
+#: m, the distance between the tracks when neither the road nor the vehicle gives one ([vehicle]'s sedan).
 DEFAULT_TRACK_WIDTH = 1.51
 _DEFAULT_BUMP_LENGTH = 0.3  # m
 _EXTENDED = ("sine", "step", "iso8608")  # types that run from t0 until an end
