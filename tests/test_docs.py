@@ -8,7 +8,10 @@ from __future__ import annotations
 import ast
 import importlib
 import inspect
+import re
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 PUBLIC = ["tsfnn", "tsfnn.batch", "tsfnn.envs", "tsfnn.controllers.base"]
@@ -101,3 +104,40 @@ def test_attribute_docstrings_are_read_as_mkdocstrings_reads_them():
     assert _attribute_docstring(source, "A") == "What A is."
     assert _attribute_docstring(source, "B") is None
     assert _attribute_docstring(source, "C") == "What C is."
+
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
+
+
+def test_the_readme_is_an_entrance():
+    assert len(README.splitlines()) <= 200
+
+
+def test_the_readmes_test_command_is_what_ci_runs():
+    ci = [line for line in (ROOT / ".ci" / "run").read_text().splitlines() if line.startswith("python3 -m venv")]
+    assert len(ci) == 1 and ci[0] in README.splitlines()
+    assert ci[0].endswith("&& .venv/bin/mkdocs build --strict")
+
+
+def test_the_readmes_links_lead_to_files_of_the_repository():
+    targets = re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", README)
+    missing = [t for t in targets if not t.startswith("http") and not (ROOT / t).exists()]
+    assert targets and missing == []
+
+
+def test_the_readmes_own_controller_runs_as_it_says(tmp_path, monkeypatch):
+    # The class of "Validate your own controller" in mine.py, paper.toml's [controller] replaced by its type.
+    code = re.search(r"## Validate your own controller.*?```python\n(.*?)```", README, re.S).group(1)
+    (tmp_path / "mine.py").write_text(code)
+    paper = (ROOT / "experiments" / "paper.toml").read_text()
+    head, rest = paper.split("[controller]", 1)
+    tail = rest[rest.index("\n[", 1) :] if "\n[" in rest else ""
+    (tmp_path / "mine.toml").write_text(head + '[controller]\ntype = "mine:Groundhook"\n' + tail)
+    monkeypatch.chdir(tmp_path)
+    from tsfnn import load_experiment, simulate
+
+    traj = simulate(load_experiment(tmp_path / "mine.toml", ["sim.duration=0.05"]))
+    assert traj.divergence is None and len(traj) == 100
+    assert traj["u"][0] == 3000.0 * 0.02  # c_ground dz_u at t = 0: the paper's x0 has dz_u = 0.02 m/s
+    assert np.abs(traj["u"]).max() <= 3000.0

@@ -22,12 +22,28 @@ __all__ = ["load_experiment", "simulate", "compute_metrics", "write_run", "recor
 
 
 def load_experiment(path: str | Path, overrides: Mapping[str, Any] | list[str] | None = None) -> ExperimentConfig:
-    """Read and validate an experiment file with overrides; raises :class:`tsfnn.ConfigError` naming the key.
+    """Read and validate an experiment file with overrides.
 
-    ``overrides``: ``{"sim.duration": 5.0, "controller.type": "skyhook"}`` (dotted keys, Python values) or the
-    command line's ``["sim.duration=5", "controller.type=skyhook"]``. Setting a table's ``type`` starts that table
-    afresh, as with ``--set``. An import-path controller's module is looked for on ``sys.path``, then beside
-    ``path``, then in the working folder.
+    Parameters
+    ----------
+    path : str or Path
+        The experiment file (TOML). A section it leaves out takes the defaults; the car starts at rest unless
+        ``sim.initial_state`` says otherwise.
+    overrides : mapping or list of str, optional
+        ``{"sim.duration": 5.0, "controller.type": "skyhook"}`` (dotted keys, Python values) or the command line's
+        ``["sim.duration=5", "controller.type=skyhook"]``. Setting a table's ``type`` starts that table afresh, as
+        with ``--set``.
+
+    Returns
+    -------
+    ExperimentConfig
+        The validated configuration. An import-path controller's module is looked for on ``sys.path``, then beside
+        ``path``, then in the working folder.
+
+    Raises
+    ------
+    ConfigError
+        One line naming the key and the reason (a missing file, bad TOML, a bad value, an unknown key).
     """
     path = Path(path)
     if overrides is None:
@@ -46,11 +62,23 @@ def simulate(
     *,
     progress: Callable[[float], None] | None = None,
 ):
-    """Run one experiment; returns its :class:`tsfnn.sim.Trajectory` (``traj.divergence`` None when it finished).
+    """Run one experiment.
 
-    ``config``: an :class:`ExperimentConfig` or an experiment file. ``controller``: an object with ``compute(t, x,
-    u_prev) -> force (N)`` (optional ``reset``, ``signal_names``, ``signals``) used instead of the ``[controller]``
-    the config names. ``progress`` is called now and then with the fraction done (0..1).
+    Parameters
+    ----------
+    config : ExperimentConfig, str or Path
+        The configuration, or an experiment file (read by :func:`load_experiment`).
+    controller : object, optional
+        An object with ``compute(t, x, u_prev) -> force`` (N; optional ``reset``, ``signal_names``, ``signals``,
+        ``close``: :class:`tsfnn.Controller`) used instead of the ``[controller]`` the config names.
+    progress : callable, optional
+        Called now and then with the fraction done (0..1).
+
+    Returns
+    -------
+    Trajectory
+        One row per physics step; ``traj.divergence`` is None when the run finished, else it says when and why
+        the run stopped (the rows up to there are kept).
     """
     from .sim import simulate as _simulate
 
@@ -67,7 +95,21 @@ def _config_of(traj, config: ExperimentConfig | None) -> ExperimentConfig:
 
 
 def compute_metrics(traj, config: ExperimentConfig | None = None) -> dict[str, float]:
-    """The named metrics of a trajectory (README "Metrics"; units in the names; undefined ones left out)."""
+    """The named metrics of a trajectory.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        What :func:`simulate` returned (or an episode of the Gymnasium environment).
+    config : ExperimentConfig, optional
+        The configuration that ran; by default ``traj.config``.
+
+    Returns
+    -------
+    dict of str to float
+        Metric name (its unit in the name, ``zs_rms_m``) to value; a metric undefined for the run is left out,
+        never NaN. The metrics are listed in the documentation's Experiments page.
+    """
     from .metrics import compute_metrics as _compute
 
     return _compute(traj, _config_of(traj, config))
@@ -81,15 +123,46 @@ def write_run(
     record: bool = True,
     figures: bool = True,
 ) -> dict[str, float]:
-    """Write the run folder of ``tsfnn run`` (trajectory.parquet, metrics.json, config.resolved.toml, figures,
-    recording.rrd, run.json); returns the metrics."""
+    """Write the run folder of ``tsfnn run``.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        The run to write.
+    out_dir : str or Path
+        The run folder: new or empty (whole or nothing: written beside it and renamed onto it at the end).
+    config : ExperimentConfig, optional
+        The configuration that ran; by default ``traj.config``.
+    record, figures : bool
+        Write ``recording.rrd`` and ``figures/`` (both by default).
+
+    Returns
+    -------
+    dict of str to float
+        The metrics written to ``metrics.json`` (with trajectory.parquet, config.resolved.toml, run.json).
+    """
     from .runfolder import write_run as _write_run
 
     return _write_run(traj, _config_of(traj, config), out_dir, record=record, figures=figures)
 
 
 def record(traj, path: str | Path, config: ExperimentConfig | None = None) -> Path:
-    """Write the rerun recording of a trajectory to ``path`` (.rrd); returns the path."""
+    """Write the rerun recording of a trajectory.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        The run to record.
+    path : str or Path
+        The ``.rrd`` file to write (atomically).
+    config : ExperimentConfig, optional
+        The configuration that ran; by default ``traj.config``.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     from .recording import write_recording
 
     path = Path(path)

@@ -11,9 +11,9 @@ from ..configtools import read_toml
 from ..io import atomic_path, json_safe, read_json, read_or_refuse
 from .sweep import Case, _lookup
 
-#: The columns every results table starts with, in order. Per row, ``case_id`` is the configuration's hash
-#: (tsfnn.configtools.config_hash), ``label`` what the row stands for (the case's name, else its controller type).
 FIXED_COLUMNS = ("case_id", "status", "error", "wall_s", "name", "label", "controller.type")
+"""The columns every results table starts with, in order. Per row, ``case_id`` is the configuration's hash
+(``tsfnn.configtools.config_hash``), ``label`` what the row stands for (the case's name, else its controller type)."""
 
 #: Units of the metrics by the suffix of their names (the longest suffix that matches); "1": a pure number.
 _METRIC_UNITS = (

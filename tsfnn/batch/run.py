@@ -140,26 +140,52 @@ def run_batch(
 ) -> BatchResult:
     """Run every case of ``sweep`` and write the batch folder ``out_dir`` (see :mod:`tsfnn.batch`).
 
-    Args:
-        engine: "local" (a process pool of ``workers`` processes, default ``os.cpu_count()``) or "ray"
-            (``ray.init(address=address)``, or a local Ray of ``workers`` CPUs when ``address`` is None; with an
-            address, ``workers`` caps the cases in flight).
-        resume: skip the cases that ``out_dir/cases/<id>.json`` shows finished with status "ok" or "diverged" (a
-            case is deterministic: a diverged case diverges again); cases with status "error" (an exception: a bug
-            or a missing package, since every config was validated; or a case past ``case_timeout_s``, which may
-            have been raised since) run again. Without it, a folder holding results is an error.
-        keep: None, "trajectories" (``cases/<id>/trajectory.parquet``) or "recordings" (also ``recording.rrd``)
-            for every case; None takes each case's ``keep`` from the sweep file (its ``[[cases]]`` table's, else the
-            sweep's).
-        case_timeout_s: seconds of wall time each case's simulation may take (a finite number > 0); None takes
-            the sweep file's ``case_timeout_s`` (None there too: no limit). A case past it stops and is a row with
-            status "error" (``timed out: ...``); the batch goes on, and a resume runs it again.
-        progress: a progress bar on stderr (:class:`tsfnn.progress.Progress`).
-        mp_start_method: of the local pool; "forkserver" (default) or "spawn". Never "fork": MuJoCo and fork don't mix.
+    Parameters
+    ----------
+    sweep : Sweep
+        What :func:`load_sweep` returned: every case resolved and validated.
+    out_dir : str or Path
+        The batch folder: ``results.parquet``, ``cases/``, ``sweep.resolved.toml``.
+    engine : {"local", "ray"}
+        "local": a process pool of ``workers`` processes (default ``os.cpu_count()``). "ray":
+        ``ray.init(address=address)``, or a local Ray of ``workers`` CPUs when ``address`` is None; with an address,
+        ``workers`` caps the cases in flight.
+    workers : int, optional
+        Processes (local) or CPUs (a local Ray).
+    address : str, optional
+        An existing Ray cluster's address (``"auto"``, ``"ray://head:10001"``).
+    resume : bool
+        Skip the cases that ``out_dir/cases/<id>.json`` shows finished with status "ok" or "diverged" (a case is
+        deterministic: a diverged case diverges again); cases with status "error" (an exception: a bug or a missing
+        package, since every config was validated; or a case past ``case_timeout_s``, which may have been raised
+        since) run again. Without it, a folder holding results is an error.
+    keep : {None, "trajectories", "recordings"}
+        What every case keeps: ``cases/<id>/trajectory.parquet`` (and ``recording.rrd``); None takes each case's
+        ``keep`` from the sweep file (its ``[[cases]]`` table's, else the sweep's).
+    case_timeout_s : float, optional
+        Seconds of wall time each case's simulation may take (a finite number > 0); None takes the sweep file's
+        ``case_timeout_s`` (None there too: no limit). A case past it stops and is a row with status "error"
+        (``timed out: ...``); the batch goes on, and a resume runs it again.
+    progress : bool
+        A progress bar on stderr (:class:`tsfnn.progress.Progress`).
+    mp_start_method : {"forkserver", "spawn"}
+        Of the local pool. Never "fork": MuJoCo and fork do not mix.
 
+    Returns
+    -------
+    BatchResult
+        The counts (total, done, skipped, failed, lost), ``interrupted`` and ``exit_code`` (the command line's).
+
+    Raises
+    ------
+    ConfigError
+        For bad arguments, before anything is written; a Ray cluster that cannot be reached at ``address``
+        included (Ray is joined or started before the first write).
+
+    Notes
+    -----
     Ctrl-C (or SIGTERM) stops cleanly: no new case starts, running ones are cancelled, what finished is kept, and
-    the result has ``interrupted = True``. Raises ConfigError for bad arguments before anything is written, a Ray
-    cluster that cannot be reached at ``address`` included (Ray is joined or started before the first write).
+    the result has ``interrupted = True``.
     """
     t0 = time.perf_counter()
     plan = _plan(sweep, Path(out_dir), engine, workers, address, resume, keep, case_timeout_s, mp_start_method)

@@ -17,8 +17,8 @@ from ..configtools import config_hash, mapping_hash
 from ..progress import Progress
 from ..road import RoadConfig
 
-#: The keys one value of ``seeds`` sets, unless the sweep says ``seed_keys``.
 DEFAULT_SEED_KEYS = ("sim.seed", "road.seed")
+"""The keys one value of ``seeds`` sets, unless the sweep says ``seed_keys``."""
 
 
 def _seed_keys_of(base_mapping: dict, layers: list[tuple[str, Any]], seed_keys: tuple[str, ...]) -> tuple[str, ...]:
@@ -362,8 +362,25 @@ def _describe(cname, ci, n_specs, point, seed) -> str:
 
 
 def load_sweep(path: str | Path, *, progress: bool = False) -> Sweep:
-    """Read a sweep file and resolve and validate every case. Raises ConfigError (one line, naming the key).
-    ``progress``: as :func:`sweep_from_mapping`."""
+    """Read a sweep file and resolve and validate every case.
+
+    Parameters
+    ----------
+    path : str or Path
+        The sweep file (TOML; its format is this module's docstring). Its ``base`` is relative to it.
+    progress : bool
+        Show a progress bar while a large sweep validates (as :func:`sweep_from_mapping`).
+
+    Returns
+    -------
+    Sweep
+        The sweep with its cases, each a resolved and validated configuration with its id.
+
+    Raises
+    ------
+    ConfigError
+        One line naming the key (and the case) that is wrong, before anything runs.
+    """
     path = Path(path)
     data = read_toml(path)
     return sweep_from_mapping(data, path.resolve().parent, path=path, progress=progress)

@@ -213,9 +213,6 @@ def how_it_died(exitcode: int | None) -> str:
 
 _WARM = False
 
-#: Imported by the forkserver before it forks the workers, so that a worker starts in milliseconds, not seconds.
-#: Not scipy.signal: only ISO 8608 roads use it (the chirp-z transform), and two workers importing it on their first
-#: such case take the same wall time as the forkserver importing it once, while every other batch is spared it.
 PRELOAD = (
     "tsfnn.sim",
     "tsfnn.metrics",
@@ -224,6 +221,9 @@ PRELOAD = (
     "pyarrow.parquet",
     "tsfnn.batch.forkserver_preload",
 )  # the last runs _warm_up() in the forkserver: its workers are forked warm
+"""The modules the forkserver imports before it forks the workers, so that a worker starts in milliseconds, not
+seconds. Not scipy.signal: only ISO 8608 roads use it (the chirp-z transform), and two workers importing it on their
+first such case take the same wall time as the forkserver importing it once, while every other batch is spared it."""
 
 
 def _warm_up() -> None:

@@ -55,11 +55,11 @@ from .contract import force, signal_values
 
 __all__ = ["Controller", "PerCorner", "RoadAhead", "RUN_PERIODS", "check_declared"]
 
-#: The length, in control periods, of the run whose controller is being built (see the module docstring).
 RUN_PERIODS: contextvars.ContextVar[int | None] = contextvars.ContextVar("tsfnn_run_periods", default=None)
+"""The length, in control periods, of the run whose controller is being built (see the module docstring)."""
 
-#: ``road_ahead(t, tau_s) -> (z_r, dz_r)``: the road preview given to ``attach_road`` (see the module docstring).
 RoadAhead = Callable[[float, np.ndarray], tuple[np.ndarray, np.ndarray]]
+"""``road_ahead(t, tau_s) -> (z_r, dz_r)``: the road preview given to ``attach_road`` (see the module docstring)."""
 
 
 @runtime_checkable
@@ -155,12 +155,14 @@ class PerCorner(Controller):
         )
 
     def reset(self) -> None:
+        """Reset every corner's controller that has ``reset``."""
         for c in self.controllers:
             reset = getattr(c, "reset", None)
             if reset is not None:
                 reset()
 
     def close(self) -> None:
+        """Close every corner's controller that has ``close``."""
         for c in self.controllers:
             close = getattr(c, "close", None)
             if close is not None:
@@ -181,6 +183,8 @@ class PerCorner(Controller):
                 attach(road)
 
     def compute(self, t: float, x: np.ndarray, u_prev):
+        """The force of every actuator (N, ``input_names`` order; a float on the quarter car): each corner's
+        controller on its corner's state and the last command of its own actuator."""
         xs = self.corner_states(x)  # (n_corners, 4); its rows are the corners' x
         computes = self._computes
         if len(computes) == 1:  # one actuator: a float, as the controller's own
@@ -199,6 +203,7 @@ class PerCorner(Controller):
         return kernels[0] if len(kernels) == 1 else tuple(kernels)
 
     def signals(self) -> np.ndarray:
+        """The corners' signals after the last ``compute``, in ``signal_names`` order (each corner's, suffixed)."""
         parts = self._live_signals
         if parts is None:
             parts = [signal_values(c.signals, n, c, self.type_name) for c, n in zip(self.controllers, self._sizes) if n]

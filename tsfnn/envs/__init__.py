@@ -13,6 +13,7 @@ from gymnasium.envs.registration import register, registry
 __all__ = ["SuspensionEnv", "ENV_ID", "register_envs"]
 
 ENV_ID = "tsfnn/Suspension-v0"
+"""The environment's Gymnasium id: ``gymnasium.make(ENV_ID, experiment=PATH)`` after ``import tsfnn.envs``."""
 
 
 def register_envs() -> None:

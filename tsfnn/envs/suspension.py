@@ -199,6 +199,8 @@ class SuspensionEnv(gym.Env):
     # ------------------------------------------------------------------------------------------ gymnasium
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode: the experiment's run from t = 0. ``seed`` re-seeds the sensor noise and the road (module
+        docstring); without it every episode is the same road. Returns ``(observation, {"t": 0.0})``."""
         super().reset(seed=seed)
         config = self.config
         if seed is not None:
@@ -228,6 +230,8 @@ class SuspensionEnv(gym.Env):
         return self._observation(0), {"t": 0.0}
 
     def step(self, action):
+        """One control period with the force ``action[0] x plant.u_max`` (N). Returns ``(observation, reward,
+        terminated, truncated, info)`` as the module docstring says."""
         sim = self._sim
         if sim is None:
             raise RuntimeError("call reset() before step()")
