@@ -1,4 +1,4 @@
-"""The README's full-car table from a batch folder of experiments/sweep_full_car.toml.
+"""The full-car table of docs/vehicles.md from a batch folder of experiments/sweep_full_car.toml.
 
     python3 experiments/full_car_table.py runs/sweep_full_car
 

@@ -2,7 +2,7 @@
 
     python3 experiments/robustness.py [--duration 40] [--figure docs/img/robustness_freq.png] > tables.md
     python3 experiments/robustness.py --mismatch-table runs/mismatch      # (b) from experiments/sweep_mismatch.toml
-    python3 experiments/robustness.py --seeds-table runs/compare_seeds    # the README's comparison, compare_seeds.toml
+    python3 experiments/robustness.py --seeds-table runs/compare_seeds    # docs/paper.md's comparison
     python3 experiments/robustness.py --vehicle                           # H-infinity on the half and full car
 
 (a) every linear controller's closed-loop eigenvalues on eq. (4) with K_a and K_t multiplied by 1 ... 100
@@ -87,7 +87,7 @@ def mass_table(plant, lins) -> str:
     return "\n".join(lines)
 
 
-#: The README's comparison columns: metric -> (header, scale to the unit of the header, format).
+#: The comparison columns of docs/paper.md: metric -> (header, scale to the unit of the header, format).
 COLUMNS = {
     "ddzs_wk_rms_mps2": ("Wk RMS (m/s^2)", 1.0),
     "zs_rms_m": ("z_s RMS (mm)", 1e3),
@@ -129,8 +129,8 @@ def _where(name: str, faults) -> tuple[str, str]:
 
 
 def seeds_table(out_dir) -> str:
-    """The README's comparison from a batch of experiments/compare_seeds.toml: a row per scenario and controller, each
-    metric the mean (min-max) over the seeds whose case finished ok; "k of n seeds" when not all of the n planned
+    """The comparison of docs/paper.md from a batch of experiments/compare_seeds.toml: a row per scenario and
+    controller, each metric the mean (min-max) over the seeds whose case finished ok; "k of n seeds" when not all of the n planned
     (``sweep.resolved.toml``) did."""
     import tomllib
 
@@ -308,7 +308,9 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=40.0, help="s, each ISO run")
     ap.add_argument("--figure", default=str(ROOT / "docs" / "img" / "robustness_freq.png"))
     ap.add_argument("--mismatch-table", metavar="DIR", help="print (b)'s table from a sweep_mismatch batch folder")
-    ap.add_argument("--seeds-table", metavar="DIR", help="print the README's table from a compare_seeds batch folder")
+    ap.add_argument(
+        "--seeds-table", metavar="DIR", help="print docs/paper.md's table from a compare_seeds batch folder"
+    )
     ap.add_argument("--vehicle", action="store_true", help="print H-infinity's table on the half and full car")
     args = ap.parse_args(argv)
     if args.vehicle:

@@ -1,4 +1,5 @@
-"""The README's validation table of the half car and the full car (tests/test_vehicles.py asserts the same bounds).
+"""The validation table of the half car and the full car (docs/vehicles.md; tests/test_vehicles.py asserts the
+same bounds).
 
     python experiments/vehicle_validation.py
 

@@ -143,7 +143,7 @@ def test_identifies_A_in_the_loop_before_and_after_the_fault():
     assert np.all(ratio[(t >= 0.05) & (t < 0.25)] < 1e-3)
     assert np.all(ratio[t >= 0.3] < 0.05)
     assert ratio[(t >= 0.25) & (t < 0.3)].max() > 0.5  # the old model, until the window has forgotten it
-    # the paper's law does not identify (README): the same run with update = "paper"
+    # the paper's law does not identify (docs/paper.md): the same run with update = "paper"
     paper = simulate(load_experiment(PAPER, SHORT[:-1]))
     assert _ratio(paper, config.plant)[0][-1] > 0.9
 

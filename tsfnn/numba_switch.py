@@ -24,7 +24,7 @@ __all__ = ["NUMBA", "NUMBA_MIN_PERIODS"]
 #: The shortest run, in control periods, whose controllers use numba when ``TSFNN_NUMBA`` is unset. numba's start-up
 #: (its import, the scipy BLAS it loads, the cached kernels: about 0.9 s per process on the 2-core machine,
 #: benchmarks/startup.py) is then at most about four times what the T-S FNN's numpy path costs more over the run
-#: (about 40 us per control period: 4.45x against 1.54x the bare loop, README "Speed"). Shorter runs are checks and
+#: (about 40 us per control period: 4.45x against 1.54x the bare loop, docs/speed.md). Shorter runs are checks and
 #: smoke runs, which the numpy path finishes sooner; longer ones are the experiments and sweeps numba is for.
 NUMBA_MIN_PERIODS = 5000
 

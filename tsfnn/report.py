@@ -336,7 +336,7 @@ def write_report(out_dir: str | Path, *, max_rate_hz: float | None = None, trust
         f"- lines: by {markdown.code(s['label_key'])}; swept keys: {', '.join(map(markdown.code, swept)) or 'none'}"
         + (f"; replicates over {', '.join(map(markdown.code, s['seed_keys']))}" if s["seed_keys"] else ""),
         "- metrics: the mean over the finished (status ok) cases of each row, `mean ± std` over replicates;"
-        " units are in the metric names (see the README's metric table)",
+        " units are in the metric names (see the metric table of docs/experiments.md)",
         "",
         "## Summary",
         "",

@@ -51,7 +51,9 @@ __all__ = ["write_run", "check_run_folder", "RUN_FILES", "provenance", "git_comm
 def resolved_toml(config: ExperimentConfig) -> str:
     data = to_mapping(config)
     data["provenance"] = provenance(config)
-    return dumps_toml(data, header="# tsfnn: the resolved experiment (defaults + file + --set). Units: see README.")
+    return dumps_toml(
+        data, header="# tsfnn: the resolved experiment (defaults + file + --set). Units: see docs/experiments.md."
+    )
 
 
 #: The files by which a folder is known to hold a tsfnn run (any one of them).

@@ -134,7 +134,7 @@ def _table(rows: list[dict[str, Any]], override_keys: Iterable[str], seed_keys: 
         b"tsfnn.seed_keys": json.dumps(list(seed_keys)).encode(),
     }
     # Units: text and ids "", wall_s in s, metrics by their names; an overridden key's unit is its configuration
-    # key's (the README's tables), which the file does not repeat.
+    # key's (the metric table of docs/experiments.md), which the file does not repeat.
     units = {name: "" for name in cols}
     units["wall_s"] = "s"
     units.update({key: metric_unit(key) for key in metric_keys})
