@@ -130,8 +130,8 @@ def _where(name: str, faults) -> tuple[str, str]:
 
 def seeds_table(out_dir) -> str:
     """The comparison of docs/paper.md from a batch of experiments/compare_seeds.toml: a row per scenario and
-    controller, each metric the mean (min-max) over the seeds whose case finished ok; "k of n seeds" when not all of the n planned
-    (``sweep.resolved.toml``) did."""
+    controller, each metric the mean (min-max) over the seeds whose case finished ok; "k of n seeds" when not all
+    of the n planned (``sweep.resolved.toml``) did."""
     import tomllib
 
     planned: dict[tuple[str, str], int] = {}
