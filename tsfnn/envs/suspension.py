@@ -69,7 +69,6 @@ from ..sim import Simulation
 
 __all__ = ["SuspensionEnv", "DEFAULT_REWARD", "observation_high"]
 
-#: The reward's weights and scales (``reward=`` overrides any of them).
 DEFAULT_REWARD = {
     "w_comfort": 1.0,
     "w_travel": 1.0,
@@ -78,6 +77,8 @@ DEFAULT_REWARD = {
     "travel_scale_m": 0.05,  # m
     "divergence_per_period": 1e4,  # 1, charged on the terminating step per control period left
 }
+"""The reward's weights and scales (``reward=`` overrides any of them): weights 1, ``comfort_scale_mps2``
+1 m/s^2, ``travel_scale_m`` 0.05 m, ``divergence_per_period`` 1e4."""
 
 
 class Agent:
