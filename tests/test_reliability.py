@@ -881,7 +881,7 @@ def test_every_writer_uses_atomic_path():
 
 def _noise_iso_sweep(folder: Path) -> Path:
     (folder / "base.toml").write_text(
-        '[sim]\nduration = 0.3\n[controller]\ntype = "skyhook"\n'
+        '[sim]\nduration = 0.3\ninitial_state = [0.02, 0.02, 0.02, 0.02]\n[controller]\ntype = "skyhook"\n'
         '[road]\ntype = "iso8608"\nroad_class = "D"\nn_harmonics = 200\n'
         "[sensors]\nnoise_std = [1e-4, 1e-3, 1e-4, 1e-3]\nquantization = [1e-5, 0.0, 1e-5, 0.0]\n"
     )

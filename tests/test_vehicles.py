@@ -184,7 +184,12 @@ def test_the_half_car_with_equal_axles_is_two_quarter_cars():
     for ctrl in ("skyhook", "lqr", "tsfnn"):
         quarter = simulate(
             experiment_from_mapping(
-                {"controller": {"type": ctrl}, "sim": {"duration": 0.6}, "road": road, "faults": faults}
+                {
+                    "controller": {"type": ctrl},
+                    "sim": {"duration": 0.6, "initial_state": [0.02] * 4},  # as each corner of the half car below
+                    "road": road,
+                    "faults": faults,
+                }
             )
         )
         half = simulate(
