@@ -365,7 +365,7 @@ def test_an_import_path_controller_runs_per_corner(tmp_path):
 @pytest.mark.parametrize(
     "data, key, reason",
     [
-        ({"vehicle": {"type": "half_car"}}, "sim.initial_state", "8 items"),
+        ({"vehicle": {"type": "half_car"}, "sim": {"initial_state": [0.02] * 4}}, "sim.initial_state", "8 items"),
         ({"vehicle": {"type": "full_car", "speed": 0.0}, "sim": {"initial_state": [0.0] * 14}}, "vehicle.speed", "> 0"),
         (
             {"vehicle": {"type": "half_car", "I_xx": 300.0}, "sim": {"initial_state": [0.0] * 8}},
