@@ -62,7 +62,7 @@ nav:
       - The Python API: api.md
   - Batches and claims:
       - Batches: batches.md
-      # CLAIMS: the page of `tsfnn check` and experiments/paper_claims.toml goes here
+      - "Claims: tsfnn check": claims.md
   - Recordings: recording.md
   - Vehicles: vehicles.md
   - Fidelity: fidelity.md

@@ -98,7 +98,7 @@ def _quasi_static(K_t_factor=100.0):
 
 def test_the_height_field_model_follows_the_envelope_within_a_millimetre():
     # The physics check: a MuJoCo sphere on a height field of the profile, driven at 1 m/s with the tire x100,
-    # carries the hub along the envelope (the quasi-static validation; measured 0.52 mm at the rock's foot,
+    # carries the hub along the envelope (the quasi-static validation; measured 0.52 mm at the rock's foot,
     # where the rigid circle meets the flank at once).
     v, cell = 1.0, 0.005
     plant, sim = _quasi_static()
