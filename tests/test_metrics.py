@@ -231,7 +231,7 @@ def test_the_experiments_metrics_windows_add_metrics_under_their_names():
 
     assert "metrics" not in to_mapping(plain) and "metrics" in to_mapping(cfg)
     empty = experiment_from_mapping(
-        {"sim": {"duration": 20.0, "dt": DT}, "controller": {"type": "passive"}, "metrics": {}}
+        {"sim": {"duration": 20.0, "dt": DT, "initial_state": X0}, "controller": {"type": "passive"}, "metrics": {}}
     )
     assert case_id(empty) == case_id(plain)
     assert case_id(cfg) != case_id(plain)
