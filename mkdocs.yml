@@ -59,6 +59,7 @@ nav:
       - "Experiments: roads, faults, metrics": experiments.md
   - Your own controller:
       - Controllers: controllers.md
+      - "FMUs and the controller contract": fmu.md
       - The Python API: api.md
   - Batches and claims:
       - Batches: batches.md
