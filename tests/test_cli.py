@@ -157,9 +157,10 @@ def test_run_summary_names_a_vehicles_comfort_metrics(tmp_path, capsys):
 def test_an_interrupted_run_says_nothing_was_written(tmp_path, capsys, monkeypatch):
     import tsfnn.sim
     from tsfnn.cli import main as cli
+    from tsfnn.interrupts import Interrupted
 
     def interrupted(*args, **kwargs):
-        raise KeyboardInterrupt
+        raise Interrupted  # what a real Ctrl-C raises while tsfnn runs (a controller's KeyboardInterrupt is exit 3)
 
     monkeypatch.setattr(tsfnn.sim, "simulate", interrupted)
     out = tmp_path / "run"
