@@ -9,6 +9,7 @@ import ast
 import importlib
 import inspect
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -141,3 +142,43 @@ def test_the_readmes_own_controller_runs_as_it_says(tmp_path, monkeypatch):
     assert traj.divergence is None and len(traj) == 100
     assert traj["u"][0] == 3000.0 * 0.02  # c_ground dz_u at t = 0: the paper's x0 has dz_u = 0.02 m/s
     assert np.abs(traj["u"]).max() <= 3000.0
+
+
+def _readme_claims():
+    sys.path.insert(0, str(ROOT / "experiments"))
+    try:
+        import readme_claims
+    finally:
+        sys.path.pop(0)
+    return readme_claims
+
+
+def test_the_readmes_claims_table_is_the_claims_file_judged():
+    # Every claim of experiments/paper_claims.toml, in its order, with its metric: the table readme_claims.py puts
+    # between the markers from tsfnn check's verdicts.md (its numbers come from the 248-case run it names).
+    from tsfnn.claims import load_claims
+
+    rc = _readme_claims()
+    readme = (ROOT / "README.md").read_text()
+    block = readme.split(rc.BEGIN)[1].split(rc.END)[0].strip().splitlines()
+    rows = [[cell.strip() for cell in line.strip("|").split(" | ")] for line in block[2:]]
+    claims = load_claims(ROOT / "experiments" / "paper_claims.toml").claims
+    assert [(r[0], r[2]) for r in rows] == [(c.id, c.metric) for c in claims]
+    assert all(r[-1] in ("**holds**", "**fails**", "**inconclusive**") for r in rows)
+
+
+def test_readme_claims_replaces_only_its_block(tmp_path):
+    rc = _readme_claims()
+    verdicts = "# Verdicts\n\ntext\n\n| id | verdict |\n|---|---|\n| a | **holds** |\n"
+    readme = f"top\n{rc.BEGIN}\n| old |\n{rc.END}\nbottom\n"
+    assert rc.replace_block(readme, rc.table_of(verdicts)) == (
+        f"top\n{rc.BEGIN}\n| id | verdict |\n|---|---|\n| a | **holds** |\n{rc.END}\nbottom\n"
+    )
+    with pytest.raises(ValueError, match="needs one"):
+        rc.replace_block("no markers\n", rc.table_of(verdicts))
+    (tmp_path / "check").mkdir()
+    (tmp_path / "check" / "verdicts.md").write_text(verdicts)
+    (tmp_path / "README.md").write_text(readme)
+    assert rc.main([str(tmp_path / "check"), "--readme", str(tmp_path / "README.md")]) == 0
+    assert "| a | **holds** |" in (tmp_path / "README.md").read_text()
+    assert rc.main([str(tmp_path / "missing"), "--readme", str(tmp_path / "README.md")]) == 2
