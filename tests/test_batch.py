@@ -724,23 +724,62 @@ def test_report_averages_the_seeds_inside_a_table_valued_key(tmp_path):
     assert _short_labels(sorted(key[1] for key in s["groups"])) == ["iso8608, road_class=C", "iso8608, road_class=D"]
 
 
-def test_after_a_resume_with_another_sweep_the_results_are_that_sweeps(tmp_path):
-    """The folder keeps the first sweep's case files; the table, the report and read_results hold the second's."""
-    from tsfnn.batch.results import read_results
+def test_a_resume_with_another_sweep_is_refused_and_changes_nothing(tmp_path, capsys):
+    """Two sweeps' rows would mix in one table: --resume continues the folder's own sweep (its case ids)."""
+    out = tmp_path / "out"
+    first = write_sweep(tmp_path, '[grid]\n"sim.divergence_limit" = [10.0, 11.0]\n')
+    run_batch(load_sweep(first), out, progress=False)
+    before = {p.name: p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
+    other = tmp_path / "other"
+    other.mkdir()
+    again = write_sweep(other, '[grid]\n"sim.divergence_limit" = [10.0, 12.0]\n')
+    with pytest.raises(ConfigError, match=r"^--resume: .* holds the batch of sweep 'sweep' \(2 cases\) and 1 of its"):
+        run_batch(load_sweep(again), out, resume=True, progress=False)
+    assert cli_main(["batch", str(again), "--out", str(out), "--resume", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("tsfnn: error: --resume: ")
+    assert {p.name: p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()} == before
+    assert run_batch(load_sweep(first), out, resume=True, progress=False).skipped == 2  # its own sweep resumes
+    grown = write_sweep(tmp_path, '[grid]\n"sim.divergence_limit" = [10.0, 11.0, 12.0]\n')  # and may grow
+    result = run_batch(load_sweep(grown), out, resume=True, progress=False)
+    assert (result.skipped, result.done) == (2, 1)
+    renamed = write_sweep(other, 'name = "another"\n[grid]\n"sim.divergence_limit" = [10.0, 11.0, 12.0]\n')
+    with pytest.raises(ConfigError, match=r"^--resume: .* and this sweep is 'another'"):
+        run_batch(load_sweep(renamed), out, resume=True, progress=False)
+
+
+CHANGING = """
+class Ctl:
+    def __init__(self, params, plant, control_period):
+        self.c = params.get("c", 1000.0)
+
+    def compute(self, t, x, u_prev):
+        return -self.c * x[1]
+"""
+
+
+def test_a_resume_after_the_controllers_module_changed_is_refused_unless_accepted(tmp_path, capsys):
     from tsfnn.report import write_report
 
+    (tmp_path / "changing.py").write_text(CHANGING)
+    sweep = write_sweep(
+        tmp_path, '[set]\n"controller.type" = "changing:Ctl"\n[grid]\n"controller.c" = [1000.0, 2000.0]\n'
+    )
     out = tmp_path / "out"
-    run_batch(load_sweep(write_sweep(tmp_path, '[grid]\n"sim.divergence_limit" = [10.0, 11.0]\n')), out, progress=False)
-    again = load_sweep(write_sweep(tmp_path, '[grid]\n"sim.divergence_limit" = [12.0]\n'))
-    run_batch(again, out, resume=True, progress=False)
-    assert len(list((out / "cases").glob("*.json"))) == 3
-    assert read_results(out).column("sim.divergence_limit").to_pylist() == [12.0]
-    (out / "results.parquet").unlink()  # rebuilt from the case files: this sweep's only
-    assert read_results(out).column("case_id").to_pylist() == [again.cases[0].case_id]
-    assert "cases: 1 finished of 1" in write_report(out).read_text()
-    from tsfnn.comparison import batch_cases
-
-    assert len(batch_cases(out)[1]) == 1  # the comparison's notes: this sweep's one case (nothing kept)
+    run_batch(load_sweep(sweep), out, workers=1, progress=False)
+    lost = sorted((out / "cases").glob("*.json"))[0]
+    lost.unlink()  # as if the batch had been killed before that case's file
+    (tmp_path / "changing.py").write_text(CHANGING + "# edited\n")
+    with pytest.raises(ConfigError, match=r"^--resume: .*changing\.py changed since case \w+ ran \(sha256 \w{12} then"):
+        run_batch(load_sweep(sweep), out, workers=1, resume=True, progress=False)
+    assert not lost.exists()
+    assert cli_main(["batch", str(sweep), "--out", str(out), "--resume", "--quiet"]) == 2
+    assert "--accept-changed-module" in capsys.readouterr().err
+    args = ["batch", str(sweep), "--out", str(out), "--resume", "--accept-changed-module", "--workers", "1", "--quiet"]
+    assert cli_main(args) == 0 and lost.exists()
+    text = write_report(out).read_text()
+    section = text.split("## Controller versions")[1].split("## Failed cases")[0]
+    assert "2 versions of" in section and "changing.py" in section and section.count("| 1 |") == 2
 
 
 def test_a_finished_case_reaches_the_table_at_the_next_tick(tmp_path, monkeypatch):

@@ -864,6 +864,7 @@ def check(
     address: str | None = None,
     resume: bool = False,
     progress: bool = True,
+    accept_changed_module: bool = False,
 ) -> tuple[list[Verdict], int]:
     """``tsfnn check``: run the cases the claims need (``out_dir/batch``, by :func:`tsfnn.batch.run_batch`), or
     take them from the batch folder ``from_dir`` (the cases it lacks: an error, or run into ``out_dir/batch``
@@ -908,7 +909,14 @@ def check(
         raise ConfigError("--run-missing", "runs what the --from batch lacks: it needs --from")
     if todo is not None:
         result = run_batch(
-            todo, batch_dir, engine=engine, workers=workers, address=address, resume=resume, progress=progress
+            todo,
+            batch_dir,
+            engine=engine,
+            workers=workers,
+            address=address,
+            resume=resume,
+            progress=progress,
+            accept_changed_module=accept_changed_module,
         )
         if result.interrupted:
             return [], 130

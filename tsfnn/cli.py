@@ -2,10 +2,10 @@
 
     tsfnn run EXPERIMENT.toml --out DIR [--set section.key=value ...] [--overwrite] [--no-record] [--no-figures]
     tsfnn batch SWEEP.toml --out DIR [--engine local|ray] [--workers N] [--address ADDR] [--resume]
-                [--keep trajectories|recordings] [--case-timeout SECONDS]
+                [--accept-changed-module] [--keep trajectories|recordings] [--case-timeout SECONDS]
     tsfnn report DIR [--max-rate HZ]
     tsfnn check CLAIMS.toml --out DIR [--from BATCH_DIR [--run-missing]] [--engine local|ray] [--workers N]
-                [--address ADDR] [--resume]
+                [--address ADDR] [--resume] [--accept-changed-module]
     tsfnn compare RUN_DIR... --out FILE.rrd [--max-rate HZ] [--open]
     tsfnn view RUN_DIR | BATCH_DIR | FILE.rrd | RUN_DIR RUN_DIR...
     tsfnn --version
@@ -92,6 +92,7 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--workers", type=int, default=None, help="parallel workers (default: all cores)")
     b.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
     b.add_argument("--resume", action="store_true", help="skip cases already finished in --out")
+    b.add_argument("--accept-changed-module", action="store_true", help=_ACCEPT_HELP)
     b.add_argument(
         "--keep",
         choices=("trajectories", "recordings"),
@@ -123,6 +124,7 @@ def _parser() -> argparse.ArgumentParser:
     ch.add_argument("--workers", type=int, default=None, help="parallel workers (default: all cores)")
     ch.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
     ch.add_argument("--resume", action="store_true", help="skip cases already finished in --out/batch")
+    ch.add_argument("--accept-changed-module", action="store_true", help=_ACCEPT_HELP)
     ch.add_argument("--quiet", action="store_true", help="no progress output")
 
     c = sub.add_parser("compare", help="one rerun recording of several run folders, side by side", epilog=_exit_codes())
@@ -142,6 +144,10 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+_ACCEPT_HELP = (
+    "with --resume: go on although a controller module (or FMU) changed since finished cases ran; the report names "
+    "the cases of each version"
+)
 _TRUST_HELP = (
     "import the controller modules the folders name (config.resolved.toml, the case files) and validate their "
     "parameters with them, as a re-run would; importing a module runs its code, so only for folders whose code "
@@ -272,6 +278,7 @@ def _cmd_batch(args) -> int:
         keep=args.keep,
         case_timeout_s=case_timeout_s,
         progress=not args.quiet,
+        accept_changed_module=args.accept_changed_module,
     )
     return result.exit_code  # 130 interrupted, 4 some cases failed, 1 some lost (resume), else 0
 
@@ -301,6 +308,7 @@ def _cmd_check(args) -> int:
         address=args.address,
         resume=args.resume,
         progress=not args.quiet,
+        accept_changed_module=args.accept_changed_module,
     )
     if code == EXIT_INTERRUPTED:
         return code

@@ -404,6 +404,7 @@ def write_report(out_dir: str | Path, *, max_rate_hz: float | None = None, trust
         )
         lines.append("")
 
+    lines += _module_versions(out_dir, rows)
     failed = [r for r in rows if r["status"] != "ok"]
     lines += ["", "## Failed cases", ""]
     if failed:
@@ -655,6 +656,30 @@ def _corner_figure(s: dict[str, Any], ok: list[dict], per_corner: dict, colour: 
 
 #: At most this many combinations of the swept keys get side-by-side figures (each is a few PNGs).
 MAX_COMPARISONS = 12
+
+
+def _module_versions(out_dir: Path, rows: list[dict]) -> list[str]:
+    """A section naming the cases of each version (sha256) of a controller module from outside tsfnn (or an FMU)
+    when the batch's cases ran with more than one (a ``--resume --accept-changed-module``); else nothing."""
+    versions: dict[str, dict[str, list[str]]] = {}  # module -> sha256 -> case ids
+    for r in rows:
+        try:
+            prov = read_json(out_dir / "cases" / f"{r['case_id']}.json").get("provenance") or {}
+        except (ConfigError, AttributeError):
+            continue
+        module, sha = prov.get("controller_module"), prov.get("controller_sha256")
+        if module and sha:
+            versions.setdefault(module, {}).setdefault(sha, []).append(r["case_id"])
+    lines = []
+    for module, shas in sorted(versions.items()):
+        if len(shas) > 1:
+            if not lines:
+                lines = ["", "## Controller versions", ""]
+            lines += [f"The cases ran with {len(shas)} versions of {markdown.code(module)} (its sha256):", ""]
+            body = [[markdown.code(sha[:12]), len(ids), ", ".join(sorted(ids))] for sha, ids in shas.items()]
+            lines += markdown.table(["sha256", "cases", "case ids"], body)
+            lines.append("")
+    return lines
 
 
 def _kept_section(

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..config import ConfigError, dumps_toml
+from ..config import ConfigError, dumps_toml, read_toml
 from ..folder_lock import folder_lock
 from ..interrupts import signals_as_interrupts
 from ..io import atomic_path, atomic_write_text, json_safe
@@ -137,6 +137,7 @@ def run_batch(
     case_timeout_s: float | None = None,
     progress: bool = True,
     mp_start_method: str = "forkserver",
+    accept_changed_module: bool = False,
 ) -> BatchResult:
     """Run every case of ``sweep`` and write the batch folder ``out_dir`` (see :mod:`tsfnn.batch`).
 
@@ -158,7 +159,10 @@ def run_batch(
         Skip the cases that ``out_dir/cases/<id>.json`` shows finished with status "ok" or "diverged" (a case is
         deterministic: a diverged case diverges again); cases with status "error" (an exception: a bug or a missing
         package, since every config was validated; or a case past ``case_timeout_s``, which may have been raised
-        since) run again. Without it, a folder holding results is an error.
+        since) run again. Without it, a folder holding results is an error. A resume continues the folder's own
+        sweep: a sweep whose cases are not the folder's (``sweep.resolved.toml``) is refused, and so is a controller
+        module from outside tsfnn whose file changed (its sha256) since a finished case ran, unless
+        ``accept_changed_module``.
     keep : {None, "trajectories", "recordings"}
         What every case keeps: ``cases/<id>/trajectory.parquet`` (and ``recording.rrd``); None takes each case's
         ``keep`` from the sweep file (its ``[[cases]]`` table's, else the sweep's).
@@ -170,6 +174,9 @@ def run_batch(
         A progress bar on stderr (:class:`tsfnn.progress.Progress`).
     mp_start_method : {"forkserver", "spawn"}
         Of the local pool. Never "fork": MuJoCo and fork do not mix.
+    accept_changed_module : bool
+        Resume although a controller module changed since finished cases ran; the report then names the cases of
+        each version of the module.
 
     Returns
     -------
@@ -191,7 +198,11 @@ def run_batch(
     plan = _plan(sweep, Path(out_dir), engine, workers, address, resume, keep, case_timeout_s, mp_start_method)
     with folder_lock(plan.out_dir):  # one process per batch folder, from the resume's read to the last row
         # Everything up to the Ray connection only reads: a bad --address must leave the folder as it was.
+        if resume:
+            _check_same_sweep(sweep, plan.out_dir)
         finished = _finished_rows(plan) if resume else {}
+        if finished and not accept_changed_module:
+            _check_modules_unchanged(sweep, plan.cases_dir, finished)
         todo = [c for c in sweep.cases if c.case_id not in finished]
         # Connected (or started) before the first write; ConfigError naming --address when it cannot be reached.
         if engine == "ray" and todo:
@@ -252,6 +263,54 @@ def _plan(sweep, out_dir, engine, workers, address, resume, keep, case_timeout_s
     if mp_start_method not in ("forkserver", "spawn"):
         raise ConfigError("mp_start_method", f"must be 'forkserver' or 'spawn', got {mp_start_method!r}")
     return _Plan(sweep, out_dir, engine, workers, address, resume, most, keep_of, timeout, mp_start_method)
+
+
+def _check_same_sweep(sweep: Sweep, out_dir: Path) -> None:
+    """A resume continues the folder's sweep (its ``sweep.resolved.toml``): the same name, and every case the folder
+    holds still in it (the sweep may have grown: a resume runs the new cases). Else a ConfigError on ``--resume``:
+    two sweeps' rows would mix in one table."""
+    resolved = out_dir / "sweep.resolved.toml"
+    if not resolved.is_file():
+        return
+    data = read_toml(resolved)
+    theirs = {c.get("id") for c in data.get("case", []) if isinstance(c, dict)}
+    ours = {c.case_id for c in sweep.cases}
+    name = (data.get("sweep") or {}).get("name")
+    gone = theirs - ours
+    if name != sweep.name or gone:
+        why = f"this sweep is {sweep.name!r}" if name != sweep.name else f"{len(gone)} of its cases are not in this one"
+        raise ConfigError(
+            "--resume",
+            f"{out_dir} holds the batch of sweep {name!r} ({len(theirs)} cases) and {why}: resume it with its own "
+            "sweep (it may add cases), or choose another --out",
+        )
+
+
+def _check_modules_unchanged(sweep: Sweep, cases_dir: Path, finished: dict[str, dict[str, Any]]) -> None:
+    """A ConfigError on ``--resume`` when a controller module from outside tsfnn (or an FMU file) that finished
+    cases ran with has changed since (its sha256 in their case files against the file's now)."""
+    from ..controllers import controller_source
+
+    now: dict[str, str | None] = {}
+    by_id = {c.case_id: c for c in sweep.cases}
+    for case_id in finished:
+        try:
+            prov = json.loads((cases_dir / f"{case_id}.json").read_text()).get("provenance") or {}
+        except (OSError, json.JSONDecodeError):
+            continue
+        then, module = prov.get("controller_sha256"), prov.get("controller_module")
+        if then is None or module is None:
+            continue
+        if module not in now:
+            source = controller_source(by_id[case_id].config.controller) or {}
+            now[module] = source.get("controller_sha256")
+        if now[module] is not None and now[module] != then:
+            raise ConfigError(
+                "--resume",
+                f"{module} changed since case {case_id} ran (sha256 {then[:12]} then, {now[module][:12]} now); "
+                "its finished cases would mix two versions: pass --accept-changed-module to resume anyway, or run "
+                "into another --out",
+            )
 
 
 def _finished_rows(plan: _Plan) -> dict[str, dict[str, Any]]:
