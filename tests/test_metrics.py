@@ -20,7 +20,6 @@ from tsfnn.metrics import (
     runs,
     settling_time,
     sos_filter,
-    static_tire_loads_N,
     total_variation_rate,
     weighted,
     weighting_response,
@@ -31,6 +30,7 @@ from tsfnn.metrics import (
 )
 from tsfnn.sim import COLUMNS, Trajectory
 from tsfnn.trajectory import vehicle_columns
+from tsfnn.vehicle_interface import static_tire_loads_N
 
 X0 = [0.02, 0.02, 0.02, 0.02]  # the paper's initial state (m, m/s, m, m/s)
 

@@ -14,6 +14,9 @@ compensator gain k/gamma against the control period (the sampled-data limit (k/g
 docs/tsfnn_gains.md), saturation at ``plant.u_max``, or the state limit ``sim.divergence_limit`` itself (a large but
 real motion: a stiff fault from an initial offset, a large road input).
 
+A half or full car's hint is the same test on the stiffest mode of its linear model in force at the divergence
+(:func:`vehicle_hint`, from the plant).
+
 ``diagnose(traj, config)`` also catches the one divergence ``simulate`` cannot see: a road input beyond MuJoCo's
 limit (1e10) makes MuJoCo reset the state to the equilibrium at every step (``mjWARN_BADQVEL``/``BADQPOS``), and
 the run would otherwise finish "ok" with a trajectory of resets.
@@ -28,7 +31,7 @@ import numpy as np
 from .linear_model import state_matrix
 from .trajectory import Divergence, Trajectory
 
-__all__ = ["STABILITY_LIMITS", "coefficients_at", "stiffest_mode", "stability_hint", "diagnose"]
+__all__ = ["STABILITY_LIMITS", "coefficients_at", "stiffest_mode", "stability_hint", "vehicle_hint", "diagnose"]
 
 #: omega dt beyond which each ``sim.integrator`` diverges on an undamped spring (imaginary axis).
 STABILITY_LIMITS = {"RK4": 2.0 * math.sqrt(2.0), "Euler": 2.0, "implicit": 2.0, "implicitfast": 2.0}
@@ -136,9 +139,33 @@ def _reset_divergence(traj: Trajectory, config) -> Divergence | None:
     )
 
 
-def diagnose(traj: Trajectory, config) -> Trajectory:
-    """Give ``traj.divergence`` its hint (and report a reset-hidden divergence); returns ``traj``, changed in place."""
+def vehicle_hint(plant, config) -> str:
+    """One line for a half or full car's divergence: the stiffest mode of the plant's linear model in force (faults
+    applied) against the integrator's limit, else the loop's suspects."""
+    A, _, _ = plant.linear_model()
+    omega = float(np.max(np.abs(np.linalg.eigvals(A))))
+    dt, integ = config.sim.dt, config.sim.integrator
+    limit = STABILITY_LIMITS[integ]
+    where = f"stiffest mode of the {plant.TYPE} omega = {omega:.4g} rad/s: omega*dt = {omega * dt:.3g}"
+    if omega * dt > limit:
+        return f"{where} > {limit:.3g}, the stability limit of {integ}; make sim.dt smaller than {limit / omega:.3g} s"
+    return (
+        f"{where} is inside {integ}'s limit {limit:.3g}, so not the integrator; check the controller's gains at "
+        f"sim.control_period = {config.sim.control_period:g} s and sim.divergence_limit = "
+        f"{config.sim.divergence_limit:g}"
+    )
+
+
+def diagnose(traj: Trajectory, config, plant=None) -> Trajectory:
+    """Give ``traj.divergence`` its hint (and report a reset-hidden divergence); returns ``traj``, changed in place.
+
+    ``plant``: the run's plant as it ended (:class:`tsfnn.vehicle_interface.Plant`); a half or full car's hint
+    comes from its linear model in force (:func:`vehicle_hint`), so it is needed there."""
     div = traj.divergence
+    if len(getattr(plant, "corner_names", ("",))) > 1:
+        if div is not None and not div.hint:
+            div.hint = vehicle_hint(plant, config)
+        return traj
     if div is None:
         traj.divergence = _reset_divergence(traj, config)
     elif not div.hint:

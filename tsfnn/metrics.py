@@ -127,8 +127,7 @@ import math
 
 import numpy as np
 
-from .config import CORNERS
-from .trajectory import vehicle_of
+from .vehicle_interface import CORNERS, corner_column, static_tire_loads_N, vehicle_type
 
 __all__ = [
     "compute_metrics",
@@ -139,14 +138,11 @@ __all__ = [
     "weighting_sos",
     "weighted",
     "vehicle_metrics",
-    "vehicle_type",
-    "static_tire_loads_N",
     "runs",
     "WE_PARAMETERS",
     "AFTER_FAULT",
     "WEIGHTINGS",
     "ROTATION_FACTORS",
-    "VEHICLE_CORNERS",
     "sos_filter",
     "WK_PARAMETERS",
     "settling_time",
@@ -417,17 +413,15 @@ def compute_metrics(
 
     The names, with unit and definition, are in the module docstring's table.
     """
-    if vehicle_type(traj, config) != "quarter_car":
+    if vehicle_type(config, traj.columns) != "quarter_car":
         return vehicle_metrics(traj, config, wk_method=wk_method)
     c = traj.columns
     t = np.asarray(c["t"])
     dt = float(config.sim.dt)
     plant = config.truth_plant  # the car driven: [plant] with the [mismatch] masses
-    static = plant.static_tire_load_N  # (m_s + m_us) g, N
-    travel = c["z_s"] - c["z_u"]  # m
+    corner = _Corner(c, "", static_tire_loads_N(config, "quarter_car")[""])  # the one corner; static (m_s + m_us) g, N
     travel_rate = c["dz_s"] - c["dz_u"]  # m/s
-    fz_dev = c["F_z"] - static  # N
-    u, u_cmd = c["u"], c["u_cmd"]
+    u, u_cmd = corner.u, c["u_cmd"]
     n = len(t)
     out: dict[str, float] = {
         "zs_rms_m": _rms(c["z_s"]),
@@ -436,10 +430,8 @@ def compute_metrics(
         "zu_peak_m": _peak(c["z_u"]),
         "ddzs_rms_mps2": _rms(c["ddz_s"]),
         "ddzs_peak_mps2": _peak(c["ddz_s"]),
-        "travel_rms_m": _rms(travel),
-        "travel_peak_m": _peak(travel),
-        "fz_dev_rms_N": _rms(fz_dev),
-        "fz_dev_peak_N": _peak(fz_dev),
+        **corner.travel_metrics(),
+        **corner.fz_dev_metrics(),
         "u_peak_N": _peak(u),
         "u_cmd_peak_N": _peak(u_cmd),
         "u_rms_N": _rms(u),
@@ -454,10 +446,8 @@ def compute_metrics(
 
     # Road holding: the dynamic tire load ratio std(F_z) / ((m_s + m_us) g); lift-off F_z <= 0 (as the vehicles'):
     # the contact tire reads exactly 0 in the air, never below, so F_z < 0 would never count it.
-    out["tire_load_dyn_ratio"] = float(np.std(c["F_z"]) / static)
-    episodes, rows = runs(c["F_z"] <= 0)
-    out["fz_neg_count"] = float(episodes)
-    out["fz_neg_time_s"] = rows * dt
+    out["tire_load_dyn_ratio"] = float(np.std(c["F_z"]) / corner.static_N)
+    out["fz_neg_count"], out["fz_neg_time_s"] = corner.liftoff(dt)
 
     # Actuator: saturation, energy (gross: the actuator supplies or absorbs |P|; net: the work it does on the
     # masses, P = u (dz_s - dz_u) since u pushes the body up and the wheel down).
@@ -493,8 +483,8 @@ def compute_metrics(
     for window in (fz_window, *(extra.fz_windows if extra else ())):
         m = window_mask(t, window, dt)
         if m is not None:
-            out[f"fz_dev_{_tag(window)}_peak_N"] = _peak(fz_dev[m])
-            out[f"fz_dev_{_tag(window)}_rms_N"] = _rms(fz_dev[m])
+            out[f"fz_dev_{_tag(window)}_peak_N"] = _peak(corner.fz_dev[m])
+            out[f"fz_dev_{_tag(window)}_rms_N"] = _rms(corner.fz_dev[m])
 
     # Chattering: total variation of the applied force per second.
     for window in (chatter_window, *(extra.chatter_windows if extra else ())):
@@ -528,28 +518,43 @@ def _weighted_metrics(prefix: str, x: np.ndarray, name: str, dt: float, method: 
 
 # --------------------------------------------------------------------------------------------- vehicles
 
-#: The corners of the half and the full car (the suffix of their columns and metrics).
-VEHICLE_CORNERS = {kind: CORNERS[kind] for kind in ("half_car", "full_car")}
-#: Which vehicle a trajectory is: ``config.vehicle.type``, else what the columns hold (tsfnn.trajectory).
-vehicle_type = vehicle_of
 
+class _Corner:
+    """One corner's series in a trajectory, for the metrics every vehicle has per corner (the quarter car's one
+    corner ``""`` without a suffix): suspension travel z_s_c - z_u_c (m), the tire load F_z_c (N) and its deviation
+    from the static share, the applied force u_c (N)."""
 
-def static_tire_loads_N(vehicle, kind: str) -> dict[str, float]:
-    """Each corner's static tire load, N: the sprung mass's share plus the wheel's weight m_us g. With no moment
-    about the centre of gravity the front axle carries m_s g b / (a + b) and the rear m_s g a / (a + b), split
-    between left and right on the full car; the half car, the left half of the car, carries m_s / 2 with the same
-    split on its one wheel per axle. Either way a front wheel carries (m_s / 2) g b / (a + b)."""
-    v = vehicle
-    front = v.m_s / 2 * v.g * v.b / (v.a + v.b) + v.m_us_front * v.g
-    rear = v.m_s / 2 * v.g * v.a / (v.a + v.b) + v.m_us_rear * v.g
-    return {k: (front if k.startswith("f") else rear) for k in VEHICLE_CORNERS[kind]}
+    def __init__(self, columns, corner: str, static_N: float):
+        col = lambda name: columns[corner_column(name, corner)]  # noqa: E731
+        self.corner, self.static_N = corner, static_N
+        self.travel = col("z_s") - col("z_u")  # m
+        self.fz = np.asarray(col("F_z"))  # N
+        self.fz_dev = self.fz - static_N  # N
+        self.u = col("u")  # N
+
+    def name(self, metric: str) -> str:
+        return f"{metric}_{self.corner}" if self.corner else metric
+
+    def travel_metrics(self, rows=None, window: str = "") -> dict[str, float]:
+        x = self.travel if rows is None else self.travel[rows]
+        return {self.name(f"travel{window}_rms_m"): _rms(x), self.name(f"travel{window}_peak_m"): _peak(x)}
+
+    def fz_dev_metrics(self, rows=None, window: str = "") -> dict[str, float]:
+        x = self.fz_dev if rows is None else self.fz_dev[rows]
+        return {self.name(f"fz_dev{window}_rms_N"): _rms(x), self.name(f"fz_dev{window}_peak_N"): _peak(x)}
+
+    def liftoff(self, dt: float) -> tuple[float, float]:
+        """(separate intervals, time s) with F_z_c <= 0: the contact tire reads exactly 0 in the air, never below,
+        so F_z < 0 would never count it."""
+        episodes, rows = runs(self.fz <= 0)
+        return float(episodes), rows * dt
 
 
 def vehicle_metrics(traj, config, *, wk_method: str = "bilinear") -> dict[str, float]:
     """The half car's and the full car's metrics (module docstring, "Vehicles") from the vehicle columns of
     ``traj`` and ``config.vehicle`` (seat_x, seat_y, masses and geometry for the static tire loads) and
     ``config.sim.dt``."""
-    kind = vehicle_type(traj, config)
+    kind = vehicle_type(config, traj.columns)
     c = traj.columns
     v = config.vehicle
     dt = float(config.sim.dt)
@@ -581,25 +586,19 @@ def vehicle_metrics(traj, config, *, wk_method: str = "bilinear") -> dict[str, f
 
     # Per corner: suspension travel, tire load about its static share, lift-off (F_z_c <= 0), the actuator; and
     # travel and tire load after the first fault of the run (a fault's effect is not hidden by what came before).
-    static = static_tire_loads_N(v, kind)
+    static = static_tire_loads_N(config, kind)
     t = np.asarray(c["t"])
     faults = [f.time for f in getattr(config, "faults", ()) or () if f.time <= t[-1] + 1e-12]
     after = t >= min(faults) - 1e-12 if faults else None
-    for k in VEHICLE_CORNERS[kind]:
-        travel = c[f"z_s_{k}"] - c[f"z_u_{k}"]  # m
-        fz = np.asarray(c[f"F_z_{k}"])  # N
-        fz_dev = fz - static[k]  # N
-        out[f"travel_rms_m_{k}"], out[f"travel_peak_m_{k}"] = _rms(travel), _peak(travel)
-        out[f"fz_dev_rms_N_{k}"], out[f"fz_dev_peak_N_{k}"] = _rms(fz_dev), _peak(fz_dev)
-        episodes, rows = runs(fz <= 0)
-        out[f"liftoff_count_{k}"] = float(episodes)
-        out[f"liftoff_time_s_{k}"] = rows * dt
-        out[f"u_rms_N_{k}"], out[f"u_peak_N_{k}"] = _rms(c[f"u_{k}"]), _peak(c[f"u_{k}"])
+    for k in CORNERS[kind]:
+        corner = _Corner(c, k, static[k])
+        out.update(corner.travel_metrics())
+        out.update(corner.fz_dev_metrics())
+        out[f"liftoff_count_{k}"], out[f"liftoff_time_s_{k}"] = corner.liftoff(dt)
+        out[f"u_rms_N_{k}"], out[f"u_peak_N_{k}"] = _rms(corner.u), _peak(corner.u)
         if after is not None:
-            out[f"travel_{AFTER_FAULT}_rms_m_{k}"] = _rms(travel[after])
-            out[f"travel_{AFTER_FAULT}_peak_m_{k}"] = _peak(travel[after])
-            out[f"fz_dev_{AFTER_FAULT}_rms_N_{k}"] = _rms(fz_dev[after])
-            out[f"fz_dev_{AFTER_FAULT}_peak_N_{k}"] = _peak(fz_dev[after])
+            out.update(corner.travel_metrics(after, f"_{AFTER_FAULT}"))
+            out.update(corner.fz_dev_metrics(after, f"_{AFTER_FAULT}"))
     return _finite(out)
 
 

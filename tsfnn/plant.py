@@ -54,10 +54,11 @@ import numpy as np
 
 from .config import ActuatorConfig, PlantConfig, SimConfig, SuspensionConfig, TireConfig
 from .linear_model import input_matrix, road_matrix, state_matrix
+from .vehicle_interface import MODEL_FILES, MujocoPlant, static_loads_N, tire_radius_m
 
 __all__ = ["QuarterCar", "MODEL_PATH", "COEFFICIENTS", "IMPEDANCE", "quiet_mujoco_log"]
 
-MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "quarter_car.xml"
+MODEL_PATH = MODEL_FILES["quarter_car"]
 
 #: Names of the coefficients a fault may change, in trajectory column order.
 COEFFICIENTS = ("K_a", "C_a", "K_t", "C_t")
@@ -89,22 +90,26 @@ _INTEGRATORS = {
 }
 
 
-class QuarterCar:
-    """The MuJoCo quarter car, parameterised by a :class:`PlantConfig`.
+class QuarterCar(MujocoPlant):
+    """The MuJoCo quarter car, parameterised by a :class:`PlantConfig`: the vehicle of one corner
+    (:class:`tsfnn.vehicle_interface.Plant`).
 
     Args:
         plant: Table 1 values; the single source of truth for masses, stiffness, damping and the force limit.
         sim: time step and integrator.
         model_path: the MJCF file (default ``models/quarter_car.xml``).
 
-    The vehicle interface (what a plant with more corners provides the same way): ``state_names``,
-    ``input_names`` (one per actuator, in the order of the controller's forces) and ``road_names`` name the
-    channels of x, u and w; :meth:`linear_model` gives (A, B, E) of dx/dt = A x + B u + E w with the coefficients
-    in force; ``corner_names``, :meth:`corner_states` and :meth:`corner_plants` map the vehicle to its corners, each
-    a quarter car with the state [z_s_c, dz_s_c, z_u_c, dz_u_c] and its nominal parameters (what
-    :class:`tsfnn.controllers.base.PerCorner` runs a quarter-car controller on). The quarter car is the case of one
-    corner, named ``""`` (its trajectory columns carry no corner suffix), and one actuator.
+    The plant interface (:class:`tsfnn.vehicle_interface.Plant`, which the half and full car implement the same
+    way): ``state_names``, ``input_names`` (one per actuator, in the order of the controller's forces) and
+    ``road_names`` name the channels of x, u and w; :meth:`linear_model` gives (A, B, E) of dx/dt = A x + B u + E w
+    with the coefficients in force; ``corner_names``, :meth:`corner_states` and :meth:`corner_plants` map the vehicle
+    to its corners, each a quarter car with the state [z_s_c, dz_s_c, z_u_c, dz_u_c] and its nominal parameters
+    (what :class:`tsfnn.controllers.base.PerCorner` runs a quarter-car controller on). The quarter car is the case
+    of one corner, named ``""`` (its trajectory columns carry no corner suffix), no chassis coordinates of its own
+    (its chassis is its corner's z_s), and one actuator.
     """
+
+    TYPE = "quarter_car"
 
     #: x = [z_s, dz_s, z_u, dz_u] (m, m/s, m, m/s), deviations from the static equilibrium
     state_names = ("z_s", "dz_s", "z_u", "dz_u")
@@ -114,6 +119,10 @@ class QuarterCar:
     road_names = ("z_r", "dz_r")
     #: the corners; the quarter car's one corner has the empty name (no column suffix)
     corner_names = ("",)
+    #: the chassis' own coordinates: none (the chassis is the corner's z_s)
+    chassis_names = ()
+    #: the trajectory column of the accelerometer (the proper acceleration, + g at rest; the column has g removed)
+    acceleration_names = ("ddz_s",)
 
     def __init__(
         self,
@@ -166,7 +175,12 @@ class QuarterCar:
             m.opt.tolerance = 0.0
 
         # Static preload of each spring (N): the weight it carries at equilibrium. Faults keep it.
-        self._preload = {"suspension": plant.m_s * plant.g, "tire": (plant.m_s + plant.m_us) * plant.g}
+        self.gravity_mps2 = plant.g
+        self.static_suspension_loads_N, self.static_tire_loads_N = static_loads_N(plant)
+        self._preload = {
+            "suspension": float(self.static_suspension_loads_N[0]),
+            "tire": float(self.static_tire_loads_N[0]),
+        }
         self.coefficients = {}
         self._wheel_geom = name(mujoco.mjtObj.mjOBJ_GEOM, "wheel_contact")
         # Effective mass of the tire contact, 1 / (J M^-1 J^T): the wheel against the (very heavy) road.
@@ -188,6 +202,8 @@ class QuarterCar:
         self.road_adr = (self._ir, self._ir_v)
         self.state_adr = (self._ia, m.nq + self._ia_v, self._iu, m.nq + self._iu_v)
         self.acceleration_sel = self.accelerometer_adr
+        #: the wheel radius (m), the visual tire's in the model file
+        self.wheel_radius_m = tire_radius_m(m, self.TYPE)
         self.reset()
 
     @staticmethod
@@ -250,9 +266,6 @@ class QuarterCar:
         self.data.qpos[self._ir] = z_r
         self.data.qvel[self._ir_v] = dz_r
 
-    def step(self) -> None:
-        mujoco.mj_step(self.model, self.data)
-
     # ----------------------------------------------------------------------------------------- coefficients
 
     def set_coefficients(self, **values: float) -> None:
@@ -305,6 +318,10 @@ class QuarterCar:
         x itself as one row (a view)."""
         return np.asarray(x, dtype=float).reshape(1, 4)
 
+    def corner_state_columns(self, x: np.ndarray) -> list[tuple[np.ndarray, ...]]:
+        """The one corner's (z_s, dz_s, z_u, dz_u) columns of logged states x (n, 4): x's own columns (views)."""
+        return [(x[:, 0], x[:, 1], x[:, 2], x[:, 3])]
+
     def corner_plants(self) -> tuple[PlantConfig, ...]:
         """Each corner's nominal quarter-car parameters (what a per-corner controller is designed on)."""
         return (self.config,)
@@ -313,14 +330,3 @@ class QuarterCar:
         """Multiply the current coefficients by ``factors`` (e.g. ``{"K_a": 50, "K_t": 50}``); ``corners`` is the
         vehicle interface's (the quarter car has one corner, always the one broken)."""
         self.set_coefficients(**{k: self.coefficients[k] * f for k, f in factors.items() if f != 1.0})
-
-    def warnings(self) -> dict[str, int]:
-        """MuJoCo warnings raised so far, by name (empty when none)."""
-        out = {}
-        for name in dir(mujoco.mjtWarning):
-            if not name.startswith("mjWARN_"):
-                continue
-            n = int(self.data.warning[int(getattr(mujoco.mjtWarning, name))].number)
-            if n:
-                out[name] = n
-        return out

@@ -71,6 +71,7 @@ from .plant import COEFFICIENTS
 from .road import make_road
 from .rolling_tire import RollingRoad
 from .trajectory import BUMP_COLUMN, COLUMNS, MEASURED_COLUMNS, Divergence, Trajectory, vehicle_columns
+from .vehicle_interface import corner_column, tire_load_N, vehicle_type
 from .vehicles import make_plant
 
 #: Trajectory, Divergence and the column names live in tsfnn.trajectory; re-exported here, where runs come from.
@@ -106,13 +107,13 @@ def fault_label(factors: dict[str, float], corner="all") -> str:
 
 
 def corner_roads(road, vehicle, corners: tuple[str, ...]):
-    """``sample(c, t) -> (z_r, dz_r)``: the road under wheel c at times t: the front wheels
-    at t, the rear ones at t - (a + b) / speed; fl, rl (and the half car's wheels) on the left track, fr, rr on the
-    right one (``Road.sample_track``)."""
+    """``sample(c, t) -> (z_r, dz_r)``: the road under wheel c at times t: the front wheels (and the quarter car's
+    one, ``""``) at t, the rear ones at t - (a + b) / speed; fl, rl (and the half car's and the quarter car's
+    wheels) on the left track, fr, rr on the right one (``Road.sample_track``)."""
     lag = vehicle.rear_lag_s
 
     def sample(c: str, t):
-        tc = np.asarray(t, dtype=float) - (0.0 if c.startswith("f") else lag)
+        tc = np.asarray(t, dtype=float) - (lag if c.startswith("r") else 0.0)
         return road.sample_track(tc, "right" if c in ("fr", "rr") else "left")
 
     return sample
@@ -131,16 +132,6 @@ def _road_ahead(sample, n: int, dt: float, preview_s: float):
         return np.interp(at, tt, zz), np.interp(at, tt, dzz)
 
     return road_ahead
-
-
-def _tire_load(static: float, K_t: np.ndarray, C_t: np.ndarray, cols: dict[str, np.ndarray]) -> np.ndarray:
-    """F_z = static - K_t (z_u - z_r) - C_t (dz_u - dz_r), eq. (2), in chunks: no temporary the length of the run."""
-    z_u, z_r, dz_u, dz_r = cols["z_u"], cols["z_r"], cols["dz_u"], cols["dz_r"]
-    out = np.empty(z_u.size)
-    for i in range(0, z_u.size, 8192):
-        j = slice(i, i + 8192)
-        out[j] = static - K_t[j] * (z_u[j] - z_r[j]) - C_t[j] * (dz_u[j] - dz_r[j])
-    return out
 
 
 class Simulation:
@@ -164,8 +155,9 @@ class Simulation:
         self.config = config
         sim_cfg, plant_cfg = config.sim, config.plant  # the nominal plant, what the controller is designed on
         self.plant = plant = make_plant(config)  # the truth: the quarter car's [plant] with the [mismatch] masses
-        self.vehicle = config.vehicle.type != "quarter_car"  # a half or full car: several corners and actuators
-        road = make_road(config.road, config.vehicle.track_front) if self.vehicle else make_road(config.road)
+        one_corner = len(plant.corner_names) == 1  # the quarter car: its controller is a quarter car's itself
+        # a vehicle's two tracks are track_front apart; the quarter car drives on the left one alone
+        road = make_road(config.road, None if vehicle_type(config) == "quarter_car" else config.vehicle.track_front)
         if config.tire.model == "rolling":  # the wheel rides the locus of its rolling circle (tsfnn.rolling_tire)
             road = RollingRoad(road, config.tire.radius, config.road.speed)
         self.ran = config  # the trajectory's config: a controller object given here is named by its class
@@ -175,18 +167,18 @@ class Simulation:
         if controller is None:
             building = RUN_PERIODS.set(-(-sim_cfg.n_steps // sim_cfg.control_every))  # the control rows of the run
             try:
-                if self.vehicle and whole:  # designed on the whole vehicle (its build_vehicle)
+                if one_corner:
+                    controller = build_controller(config.controller, plant_cfg, sim_cfg.control_period)
+                elif whole:  # designed on the whole vehicle (its build_vehicle)
                     module = sys.modules[type(config.controller).__module__]
                     controller = module.build_vehicle(config.controller, plant, sim_cfg.control_period)
-                elif self.vehicle:  # each corner's quarter-car controller on its corner
+                else:  # each corner's quarter-car controller on its corner
                     controller = PerCorner(
                         lambda p, T: build_controller(config.controller, p, T),
                         plant,
                         sim_cfg.control_period,
                         type_name=config.controller.TYPE,
                     )
-                else:
-                    controller = build_controller(config.controller, plant_cfg, sim_cfg.control_period)
             finally:
                 RUN_PERIODS.reset(building)
         else:
@@ -200,24 +192,19 @@ class Simulation:
         dt = sim_cfg.dt
         self.every = sim_cfg.control_every  # rows per control period
         corners = plant.corner_names
-        sample = corner_roads(road, config.vehicle, corners) if self.vehicle else None
+        sample = corner_roads(road, config.vehicle, corners)
         attach_road = getattr(controller, "attach_road", None)
         if attach_road is not None:
             preview_s = float(getattr(controller, "preview_s", 0.0))
-            if self.vehicle:  # one road_ahead per corner, for PerCorner (tsfnn.controllers.base)
-                attach_road(tuple(_road_ahead(lambda tt, c=c: sample(c, tt), n, dt, preview_s) for c in corners))
-            else:
-                attach_road(_road_ahead(road.sample, n, dt, preview_s))
+            ahead = tuple(_road_ahead(lambda tt, c=c: sample(c, tt), n, dt, preview_s) for c in corners)
+            attach_road(ahead[0] if one_corner else ahead)  # one per corner for PerCorner (tsfnn.controllers.base)
         self.signal_names = tuple(getattr(controller, "signal_names", ()))
         check_memory(config, len(self.signal_names))
 
         self.t = t = np.arange(n) * dt
-        if self.vehicle:  # (n, n_corners), column c the road under wheel c
-            roads = [sample(c, t) for c in corners]
-            self.z_r = np.column_stack([z for z, _ in roads])
-            self.dz_r = np.column_stack([dz for _, dz in roads])
-        else:
-            self.z_r, self.dz_r = road.sample(t)
+        roads = [sample(c, t) for c in corners]  # (n,) the quarter car's, else (n, n_corners): column c wheel c's
+        self.z_r = roads[0][0] if one_corner else np.column_stack([z for z, _ in roads])
+        self.dz_r = roads[0][1] if one_corner else np.column_stack([dz for _, dz in roads])
         # Fault k: the first physics step at or after its time.
         faults = [(sim_cfg.first_row(f.time), f) for f in config.faults]
         self._faults = [(k, f) for k, f in faults if k < n]
@@ -341,76 +328,46 @@ class Simulation:
             config=self.ran,
         )
 
-    def _vehicle_trajectory(self) -> Trajectory:
-        """The rows of a half or full car (tsfnn.trajectory.vehicle_columns): the chassis, then each corner's."""
+    def trajectory(self) -> Trajectory:
+        """The rows simulated so far (:func:`tsfnn.trajectory.vehicle_columns` of the vehicle, then the non-ideal
+        plant's columns), with the divergence (and its hint) when the run stopped at one.
+
+        One assembly for every vehicle: t, the chassis' own coordinates and rates (none on the quarter car), the
+        accelerations (the first, the accelerometer's proper one, with g removed), then each corner's columns
+        (suffixed ``_c``; the quarter car's one corner ``""`` adds no suffix): its state, road, commands, F_z (the
+        contact tire's measured force, else eq. (2) with the corner's static load and the coefficients in force at
+        each row), coefficients.
+        """
         m, logs, plant = self.k, self._logs, self.plant
-        names, _ = vehicle_columns(self.config.vehicle.type)
         x = logs.x[:m]
-        n = plant.n_dof
+        n = len(plant.state_adr) // 2
         cols = {"t": self.t[:m]}
         for i, s in enumerate(plant.chassis_names):
             cols[s] = x[:, i]
             cols["d" + s] = x[:, n + i]
-        g = self.config.vehicle.g
-        for j, s in enumerate(plant.acceleration_names):
-            a = logs.acc[:m, j]
-            cols[s] = a - g if s == "ddz" else a  # the CG's acceleration is proper (+ g at rest)
+        for j, (s, a) in enumerate(zip(plant.acceleration_names, _columns(logs.acc, m))):
+            cols[s] = a - plant.gravity_mps2 if j == 0 else a  # the accelerometer reads proper acceleration
         coef = self._coefficients(m)
-        q, v = x[:, :n], x[:, n:]
         static = plant.static_tire_loads_N
-        for i, c in enumerate(plant.corner_names):
-            corner = {
-                "z_s": q @ plant.J_s[i],
-                "dz_s": v @ plant.J_s[i],
-                "z_u": x[:, plant.n_dof - len(plant.corner_names) + i],
-                "dz_u": x[:, 2 * n - len(plant.corner_names) + i],
-                "z_r": self.z_r[:m, i],
-                "dz_r": self.dz_r[:m, i],
-                "u_cmd": logs.u_cmd[:m, i],
-                "u": logs.u[:m, i],
-            }
-            for j, k in enumerate(COEFFICIENTS):
-                corner[k] = coef[:, 4 * i + j]
-            corner["F_z"] = _tire_load(static[i], corner["K_t"], corner["C_t"], corner)
+        z_r, dz_r = _columns(self.z_r, m), _columns(self.dz_r, m)
+        u_cmd, u = _columns(logs.u_cmd, m), _columns(logs.u, m)
+        for i, (c, (zs, dzs, zu, dzu)) in enumerate(zip(plant.corner_names, plant.corner_state_columns(x))):
+            corner = {"z_s": zs, "dz_s": dzs, "z_u": zu, "dz_u": dzu, "z_r": z_r[i], "dz_r": dz_r[i]}
+            corner.update(u_cmd=u_cmd[i], u=u[i])
+            K = {k: coef[:, 4 * i + j] for j, k in enumerate(COEFFICIENTS)}
+            if logs.F_z is not None:  # measured by MuJoCo: the contact's normal force, never negative
+                corner["F_z"] = logs.F_z[:m]
+            else:
+                corner["F_z"] = tire_load_N(static[i], K["K_t"], K["C_t"], zu, z_r[i], dzu, dz_r[i])
+            corner.update(K)
             for k, val in corner.items():
-                cols[f"{k}_{c}"] = val
-        traj = self._assemble(cols, names, self._wall_s)
-        if traj.divergence is not None and not traj.divergence.hint:
-            traj.divergence.hint = _vehicle_hint(plant, self.config)
-        return traj
-
-    def trajectory(self) -> Trajectory:
-        """The rows simulated so far, with the divergence (and its hint) when the run stopped at one."""
-        if self.vehicle:
-            return self._vehicle_trajectory()
-        m, plant_cfg, logs = self.k, self.config.truth_plant, self._logs
-        x = logs.x
-        cols = {
-            "t": self.t[:m],
-            "z_s": x[:m, 0],
-            "dz_s": x[:m, 1],
-            "z_u": x[:m, 2],
-            "dz_u": x[:m, 3],
-            "z_r": self.z_r[:m],
-            "dz_r": self.dz_r[:m],
-            "ddz_s": logs.acc[:m] - plant_cfg.g,  # the accelerometer reads proper acceleration (+ g at rest)
-            "u_cmd": logs.u_cmd[:m],
-            "u": logs.u[:m],
-        }
-        coef = self._coefficients(m)
-        if logs.F_z is not None:
-            cols["F_z"] = logs.F_z[:m]  # measured by MuJoCo: the contact's normal force, never negative
-        else:  # eq. (2) with the total mass (Table 1) and the coefficients in force at each row
-            static = (plant_cfg.m_s + plant_cfg.m_us) * plant_cfg.g
-            cols["F_z"] = _tire_load(static, coef[:, 2], coef[:, 3], cols)
-        for i, c in enumerate(COEFFICIENTS):
-            cols[c] = coef[:, i]
+                cols[corner_column(k, c)] = val
         for c, v in logs.extra.items():
             cols[c] = v[:m]
-        traj = self._assemble(cols, COLUMNS + tuple(logs.extra), 0.0)
-        diagnose(traj, self.config)  # the divergence's one-line hint, and a divergence MuJoCo's reset would hide
+        names, _ = vehicle_columns(plant.TYPE)
+        traj = self._assemble(cols, names + tuple(logs.extra), self._wall_s)
+        diagnose(traj, self.config, plant)  # the divergence's one-line hint, and a divergence MuJoCo's reset would hide
         self.divergence = traj.divergence
-        traj.wall_time_s = self._wall_s
         return traj
 
 
@@ -470,7 +427,7 @@ def check_memory(config: ExperimentConfig, n_signals: int = 0) -> None:
     from .configtools import ConfigError
 
     available = memory_available_bytes()
-    rows, columns = config.sim.n_steps, len(vehicle_columns(config.vehicle.type)[0]) + n_signals
+    rows, columns = config.sim.n_steps, len(vehicle_columns(vehicle_type(config))[0]) + n_signals
     need = rows * columns * 8
     if available is not None and need > available:
         raise ConfigError(
@@ -478,24 +435,6 @@ def check_memory(config: ExperimentConfig, n_signals: int = 0) -> None:
             f"{config.sim.duration:g} s is {rows} rows x {columns} columns x 8 bytes = {need / 1e9:.3g} GB of "
             f"trajectory, more than the {available / 1e9:.3g} GB of memory available here; shorten it",
         )
-
-
-def _vehicle_hint(plant, config) -> str:
-    """One line for a vehicle's divergence: its stiffest mode (the linear model in force) against RK4's limit."""
-    from .diagnostics import STABILITY_LIMITS
-
-    A, _, _ = plant.linear_model()
-    omega = float(np.max(np.abs(np.linalg.eigvals(A))))
-    dt, integ = config.sim.dt, config.sim.integrator
-    limit = STABILITY_LIMITS[integ]
-    where = f"stiffest mode of the {plant.TYPE} omega = {omega:.4g} rad/s: omega*dt = {omega * dt:.3g}"
-    if omega * dt > limit:
-        return f"{where} > {limit:.3g}, the stability limit of {integ}; make sim.dt smaller than {limit / omega:.3g} s"
-    return (
-        f"{where} is inside {integ}'s limit {limit:.3g}, so not the integrator; check the controller's gains at "
-        f"sim.control_period = {config.sim.control_period:g} s and sim.divergence_limit = "
-        f"{config.sim.divergence_limit:g}"
-    )
 
 
 def one_blas_thread():
@@ -509,6 +448,12 @@ def one_blas_thread():
     from threadpoolctl import threadpool_limits
 
     return threadpool_limits(limits=1, user_api="blas")
+
+
+def _columns(a: np.ndarray, m: int) -> list[np.ndarray]:
+    """The first ``m`` rows of a log as one column per corner (or sensor): the one-corner quarter car's logs are
+    (n,), a vehicle's (n, n_corners)."""
+    return [a[:m]] if a.ndim == 1 else [a[:m, j] for j in range(a.shape[1])]
 
 
 def _compile_time() -> float:

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from .config import CORNERS
+from .vehicle_interface import vehicle_type
 
 __all__ = [
     "vehicle_of",
@@ -79,12 +80,8 @@ def vehicle_columns(vehicle_type: str) -> tuple[tuple[str, ...], dict[str, str]]
 
 def vehicle_of(traj, config) -> str:
     """ "quarter_car", "half_car" or "full_car": ``config.vehicle.type`` where the config has one, else what the
-    columns hold (``z_s_fl``: a full car)."""
-    kind = getattr(getattr(config, "vehicle", None), "type", None)
-    if kind:
-        return str(kind)
-    columns = traj.columns
-    return "full_car" if "z_s_fl" in columns else "half_car" if "z_s_f" in columns else "quarter_car"
+    columns hold (``z_s_fl``: a full car; :func:`tsfnn.vehicle_interface.vehicle_type`)."""
+    return vehicle_type(config, traj.columns)
 
 
 @dataclass
@@ -145,6 +142,6 @@ class Trajectory:
 
     @property
     def vehicle_type(self) -> str:
-        """Which vehicle ran: ``config.vehicle.type`` ("quarter_car" when the trajectory has no config)."""
-        vehicle = getattr(self.config, "vehicle", None)
-        return getattr(vehicle, "type", "quarter_car")
+        """Which vehicle ran: ``config.vehicle.type``, else what the columns hold
+        (:func:`tsfnn.vehicle_interface.vehicle_type`)."""
+        return vehicle_type(self.config, self.columns)

@@ -1,5 +1,6 @@
 """The half car and the full car in MuJoCo: ``models/half_car.xml`` and ``models/full_car.xml`` with the configured
-``[vehicle]`` values written into them, on the vehicle interface of :class:`tsfnn.plant.QuarterCar`.
+``[vehicle]`` values written into them, on the plant interface of :class:`tsfnn.vehicle_interface.Plant` (as
+:class:`tsfnn.plant.QuarterCar`, the vehicle of one corner).
 
 Coordinates (x forward, y left, z up; all from static equilibrium): the chassis heaves z (m), pitches theta about +y
 and rolls phi about +x (rad, full car), about its centre of gravity (CG); wheel c moves z_u_c on its own vertical
@@ -50,6 +51,7 @@ import numpy as np
 
 from .config import CORNERS, PlantConfig, SimConfig, VehicleConfig
 from .plant import _INTEGRATORS, COEFFICIENTS, QuarterCar
+from .vehicle_interface import MODEL_FILES, MujocoPlant, static_loads_N, tire_radius_m
 
 __all__ = [
     "HalfCar",
@@ -62,12 +64,12 @@ __all__ = [
     "linearise_fd",
 ]
 
-_MODEL_DIR = Path(__file__).resolve().parent.parent / "models"
-MODELS = {"half_car": _MODEL_DIR / "half_car.xml", "full_car": _MODEL_DIR / "full_car.xml"}
+MODELS = {kind: MODEL_FILES[kind] for kind in ("half_car", "full_car")}
 
 
-class _Vehicle:
-    """A vehicle of several corners in MuJoCo (module docstring); :class:`HalfCar` and :class:`FullCar` fix which.
+class _Vehicle(MujocoPlant):
+    """A vehicle of several corners in MuJoCo (module docstring), on the plant interface
+    (:class:`tsfnn.vehicle_interface.Plant`); :class:`HalfCar` and :class:`FullCar` fix which.
 
     Args:
         vehicle: the ``[vehicle]`` values, the single source of truth for masses, geometry, springs, dampers.
@@ -112,10 +114,8 @@ class _Vehicle:
         self.m_body = v.m_s / 2 if half else v.m_s
         self.inertia = (v.I_yy / 2,) if half else (v.I_yy, v.I_xx)
         # Static preloads (N): force and moment balance of the chassis, the CG on the centre line.
-        per_axle_side = 1 if half else 2
-        axle_load = {True: self.m_body * v.g * v.b / (v.a + v.b), False: self.m_body * v.g * v.a / (v.a + v.b)}
-        self.preload_a = np.array([axle_load[f] / per_axle_side for f in front])
-        self.preload_t = self.preload_a + self.m_us * v.g
+        self.gravity_mps2 = v.g
+        self.static_suspension_loads_N, self.static_tire_loads_N = static_loads_N(v, self.TYPE)
 
         # Lever arms: row c of J_a over [chassis, wheels] gives L_a_c; J_s its chassis part (the point above c).
         J_a = np.zeros((n_c, n))
@@ -194,6 +194,8 @@ class _Vehicle:
         self.acceleration_adr = (lin + 2, ang + 1) + ((ang,) if n_ch == 3 else ())
         self.acceleration_names = ("ddz",) + tuple(f"dd{s}" for s in self.chassis_names[1:])
         self.acceleration_sel = list(self.acceleration_adr)  # the loop reads sensordata[acceleration_sel], a copy
+        #: the wheel radius (m), the first tire cylinder's in the model file
+        self.wheel_radius_m = tire_radius_m(m, self.TYPE)
         #: the force sensors of the quarter car's non-ideal plant: none here
         self.force_sensor_adr = self.tire_sensor_adr = self.bump_sensor_adr = -1
 
@@ -230,9 +232,6 @@ class _Vehicle:
         self.data.qpos[self.road_adr[0]] = z_r
         self.data.qvel[self.road_adr[1]] = dz_r
 
-    def step(self) -> None:
-        mujoco.mj_step(self.model, self.data)
-
     # ----------------------------------------------------------------------------------------- coefficients
 
     def set_coefficients(self, corner: str, **values: float) -> None:
@@ -247,7 +246,8 @@ class _Vehicle:
             t = (self.tendon_a if susp else self.tendon_t)[i]
             if key.startswith("K"):
                 m.tendon_stiffness[t] = value
-                m.tendon_lengthspring[t, :] = (self.preload_a if susp else self.preload_t)[i] / value
+                preload = (self.static_suspension_loads_N if susp else self.static_tire_loads_N)[i]
+                m.tendon_lengthspring[t, :] = preload / value
             else:
                 m.tendon_damping[t] = value
 
@@ -285,13 +285,20 @@ class _Vehicle:
             rows.append((zs, dzs, x[n_ch + c], x[n + n_ch + c]))
         return np.array(rows)
 
+    def corner_state_columns(self, x: np.ndarray) -> list[tuple[np.ndarray, ...]]:
+        """Each corner's (z_s_c, dz_s_c, z_u_c, dz_u_c) columns of logged states x (n, 2 n_dof): the chassis point
+        above the corner (J_s) and the wheel."""
+        n, n_c = self.n_dof, len(self.corner_names)
+        q, v = x[:, :n], x[:, n:]
+        return [(q @ self.J_s[i], v @ self.J_s[i], x[:, n - n_c + i], x[:, 2 * n - n_c + i]) for i in range(n_c)]
+
     def corner_plants(self) -> tuple[PlantConfig, ...]:
         """Each corner's nominal quarter car: the sprung mass its static load carries (F_a_c / g), its wheel and
         axle's springs and dampers, u_max and g (what a per-corner controller is designed on)."""
         v = self.config
         return tuple(
             PlantConfig(
-                m_s=float(self.preload_a[i] / v.g),
+                m_s=float(self.static_suspension_loads_N[i] / v.g),
                 m_us=float(self.m_us[i]),
                 **{k: float(self.nominal[k][i]) for k in COEFFICIENTS},
                 u_max=v.u_max,
@@ -299,15 +306,6 @@ class _Vehicle:
             )
             for i in range(len(self.corner_names))
         )
-
-    @property
-    def static_tire_loads_N(self) -> np.ndarray:
-        """Each corner's static tire load F_a_c + m_us_c g (N), the static share of eq. (2) per corner."""
-        return self.preload_t.copy()
-
-    def warnings(self) -> dict[str, int]:
-        """MuJoCo warnings raised so far, by name (empty when none)."""
-        return QuarterCar.warnings(self)
 
 
 class HalfCar(_Vehicle):
