@@ -422,7 +422,7 @@ def test_a_comparison_of_vehicles(tmp_path):
     from vehicle_stub import linear_vehicle_run
 
     from tsfnn.comparison import VEHICLE_LANE_SPACING_M, CaseRun
-    from tsfnn.figures import static_tire_load
+    from tsfnn.vehicle_interface import static_tire_loads_N
 
     c1, t1 = linear_vehicle_run("full_car", duration=1.0, fault_corner="fl", fault_time=0.7)
     c2, t2 = linear_vehicle_run("full_car", duration=1.0, fault_corner="fl", fault_time=0.7, c_sky=0.0)
@@ -440,7 +440,7 @@ def test_a_comparison_of_vehicles(tmp_path):
     assert {"/cases/a/signals/F_z_fl", "/cases/b/signals/F_z_fl"} <= set(fl_load)
     t, level = _column(entities, "/markers/F_z_fl/fault", "Scalars:scalars")
     np.testing.assert_allclose(t, [0.7])
-    assert level[0][0] == pytest.approx(static_tire_load(c1, "fl"))
+    assert level[0][0] == pytest.approx(static_tire_loads_N(c1)["fl"])
 
 
 def test_the_kept_case_table_labels_rows_as_the_reports_lines(tmp_path):

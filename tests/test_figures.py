@@ -200,7 +200,8 @@ def test_half_car_figures_are_written(tmp_path):
 
 def test_figures_of_a_real_half_car_run():
     pytest.importorskip("tsfnn.vehicles")  # the half and full car
-    from tsfnn.figures import static_tire_load, vehicle_figures
+    from tsfnn.figures import vehicle_figures
+    from tsfnn.vehicle_interface import static_tire_loads_N
 
     cfg = experiment_from_mapping(
         {
@@ -213,7 +214,7 @@ def test_figures_of_a_real_half_car_run():
     )
     traj = simulate(cfg)
     for c in ("f", "r"):  # at rest on a flat road: the tire carries its static share exactly
-        assert traj[f"F_z_{c}"][0] == pytest.approx(static_tire_load(cfg, c), rel=1e-9)
+        assert traj[f"F_z_{c}"][0] == pytest.approx(static_tire_loads_N(cfg)[c], rel=1e-9)
     figures = dict(vehicle_figures(traj, cfg))
     assert set(figures) == VEHICLE_FILES
     title = figures["fig4_body_displacement.png"].get_suptitle()

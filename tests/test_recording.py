@@ -280,7 +280,7 @@ def vehicle_runs(tmp_path_factory):
 
 @pytest.mark.parametrize("vehicle", ["full_car", "half_car"])
 def test_vehicle_entities_and_signals(vehicle_runs, vehicle):
-    from tsfnn.recording import CORNERS
+    from tsfnn.config import CORNERS
 
     config, traj, _, entities, blueprints, _ = vehicle_runs[vehicle]
     assert len(blueprints) == 1
@@ -310,7 +310,7 @@ def test_vehicle_entities_and_signals(vehicle_runs, vehicle):
 
 @pytest.mark.parametrize("vehicle", ["full_car", "half_car"])
 def test_vehicle_springs_turn_red_at_the_faulted_corner_only(vehicle_runs, vehicle):
-    from tsfnn.recording import CORNERS
+    from tsfnn.config import CORNERS
 
     _, _, _, entities, _, faulted = vehicle_runs[vehicle]
     red = lambda c: (c >> 24) & 0xFF  # noqa: E731  rerun packs colours as 0xRRGGBBAA
@@ -332,7 +332,8 @@ def test_vehicle_pose_follows_the_contract(vehicle_runs, vehicle):
     small angles) to second order; the wheels stand at their corners at rest radius + z_u_c."""
     from scipy.spatial.transform import Rotation
 
-    from tsfnn.recording import CG_HEIGHT_M, WHEEL_RADIUS_M, corner_positions
+    from tsfnn.recording import CG_HEIGHT_M, corner_positions
+    from tsfnn.vehicle_interface import wheel_radius_m
 
     config, traj, _, entities, _, _ = vehicle_runs[vehicle]
     t, tr = _column(entities, "/world/chassis", "Transform3D:translation")
@@ -349,7 +350,7 @@ def test_vehicle_pose_follows_the_contract(vehicle_runs, vehicle):
         _, wheel = _column(entities, f"/world/{c}/wheel", "Transform3D:translation")
         w = np.array([v[0] for v in wheel])
         np.testing.assert_allclose(w[:, :2], np.tile([x, y], (len(rows), 1)), atol=1e-6)
-        np.testing.assert_allclose(w[:, 2], WHEEL_RADIUS_M + traj[f"z_u_{c}"][rows], atol=1e-6)
+        np.testing.assert_allclose(w[:, 2], wheel_radius_m(config.vehicle.type) + traj[f"z_u_{c}"][rows], atol=1e-6)
 
 
 def test_vehicle_road_profile_passes_under_both_axles(vehicle_runs):
@@ -398,7 +399,8 @@ def test_a_real_full_car_run_is_recorded(tmp_path):
     pytest.importorskip("tsfnn.vehicles")  # the half and full car
     from scipy.spatial.transform import Rotation
 
-    from tsfnn.recording import WHEEL_RADIUS_M, corner_positions
+    from tsfnn.recording import corner_positions
+    from tsfnn.vehicle_interface import wheel_radius_m
 
     config = experiment_from_mapping(
         {
@@ -421,7 +423,8 @@ def test_a_real_full_car_run_is_recorded(tmp_path):
         assert np.abs(want).max() > 2e-4  # pitch and roll matter here: a sign error would show
         np.testing.assert_allclose(moved, want, atol=2e-5)
         _, wheel = _column(entities, f"/world/{c}/wheel", "Transform3D:translation")
-        np.testing.assert_allclose(np.array([v[0] for v in wheel])[:, 2], WHEEL_RADIUS_M + traj[f"z_u_{c}"][rows],
+        radius = wheel_radius_m(config.vehicle.type)  # m, the model file's tire
+        np.testing.assert_allclose(np.array([v[0] for v in wheel])[:, 2], radius + traj[f"z_u_{c}"][rows],
                                    atol=1e-6)  # fmt: skip
         for spring in ("suspension_spring", "tire_spring"):
             ts, _ = _column(entities, f"/world/{c}/{spring}", "LineStrips3D:colors")

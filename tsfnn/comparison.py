@@ -59,7 +59,7 @@ VEHICLE_LANE_SPACING_M = 3.0
 
 
 def _lane_spacing(cases) -> float:
-    from .recording import vehicle_type
+    from .vehicle_interface import vehicle_type
 
     return VEHICLE_LANE_SPACING_M if any(vehicle_type(c.config) != "quarter_car" for c in cases) else LANE_SPACING_M
 
@@ -444,7 +444,8 @@ def _log_label(rec, prefix: str, case: CaseRun) -> None:
     import rerun as rr
 
     from .plant import QuarterCar
-    from .recording import _BOX_HALF_HEIGHT_M, vehicle_type
+    from .recording import _BOX_HALF_HEIGHT_M
+    from .vehicle_interface import vehicle_type
 
     text = f"**{case.label}**\n\ncase id `{case.case_id}`, from `{case.source}`" + (
         f", status {case.status}" if case.status != "ok" else ""
@@ -468,13 +469,12 @@ def _log_label(rec, prefix: str, case: CaseRun) -> None:
 def _reference_level(key: str, cases: list[CaseRun]) -> float:
     """Where the events are marked on a figure plot: its reference (0 m for Figs. 4-5 and the travel, the static
     tire load of the first case for Fig. 6, 0 N for Fig. 7); ``F_z_<c>``: the corner's static share."""
-    cfg = cases[0].config
-    if key.startswith("F_z_"):
-        from .figures import static_tire_load
+    from .vehicle_interface import static_tire_loads_N
 
+    if key.startswith("F_z_"):
         case = next(c for c in cases if key[4:] in _corners_compared([c]))
-        return static_tire_load(case.config, key[4:]) or 0.0
-    return (getattr(cfg, "truth_plant", None) or cfg.plant).static_tire_load_N if key == "F_z" else 0.0
+        return static_tire_loads_N(case.config)[key[4:]]
+    return static_tire_loads_N(cases[0].config, "quarter_car")[""] if key == "F_z" else 0.0
 
 
 def _log_events_once(rec, cases: list[CaseRun]) -> None:

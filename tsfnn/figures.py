@@ -18,9 +18,9 @@ A half or full car (``[vehicle] type``) gets the same four file names with a pan
 front above rear, left beside right; the half car front above rear), each panel titled by its corner and, when its
 coefficients change, "faulted at T s"; ``body_motion.png`` holds heave z, pitch theta and roll phi. Every title
 names the vehicle, the controller and the faults with their corners. Fig. 6(a)'s reference is the corner's static
-load (:func:`static_tire_load`: (m_s / 2) g b / (a + b) + m_us g at a front wheel of either car, a in place of b
-at the rear). The comparison of vehicles is ``comparison.png`` alone (rows heave, pitch, roll, travel,
-tire load and force, every corner overlaid); Figs. 6(b)-7(b) are the quarter car's.
+load (:func:`tsfnn.vehicle_interface.static_tire_loads_N`: (m_s / 2) g b / (a + b) + m_us g at a front wheel of
+either car, a in place of b at the rear). The comparison of vehicles is ``comparison.png`` alone (rows heave,
+pitch, roll, travel, tire load and force, every corner overlaid); Figs. 6(b)-7(b) are the quarter car's.
 
 Events of the run (faults, road features) are dotted vertical lines numbered at the top of each plot and listed
 under it. Zoom windows follow the paper (9.5-12 s around the fault, 17-19 s for "around 18 s"); a run that does
@@ -60,14 +60,12 @@ from matplotlib.figure import Figure
 from .config import CORNER_WORDS, CORNERS
 from .io import atomic_path
 from .linear_model import A_HAT_SIGNALS, identification_error, state_matrix
-from .trajectory import vehicle_of
+from .vehicle_interface import CORNER_COLOURS, static_tire_loads_N, vehicle_type
 
 __all__ = [
     "write_run_figures",
     "write_comparison_figures",
     "vehicle_figures",
-    "vehicle_of",
-    "static_tire_load",
     "zoom_window",
     "envelope",
 ]
@@ -381,7 +379,7 @@ def write_run_figures(traj, config, out_dir: str | Path) -> list[Path]:
     if len(t) == 0:
         return []
     out.mkdir(parents=True, exist_ok=True)
-    if vehicle_of(traj, config) != "quarter_car":
+    if vehicle_type(config, c) != "quarter_car":
         return [_save(fig, out / fname) for fname, fig in vehicle_figures(traj, config)]
     name = _controller_name(config)
     events = _events_in(traj.events, t)
@@ -413,7 +411,7 @@ def write_run_figures(traj, config, out_dir: str | Path) -> list[Path]:
         paths.append(_save(fig, out / fname))
 
     # Fig. 6(a): the normal force, eq. (2).
-    static = _driven(config).static_tire_load_N
+    static = _static_load(config)
     fig = _new_figure()
     ax = fig.add_subplot()
     ax.plot(t, c["F_z"], color=_RED, lw=0.9, label=f"F_z ({name})")
@@ -513,10 +511,10 @@ def write_comparison_figures(
     if not trajs:
         return []
     out.mkdir(parents=True, exist_ok=True)
-    if vehicle_of(next(iter(trajs.values())), config) != "quarter_car":  # Figs. 6(b)-7(b) are the quarter car's
+    if vehicle_type(config, next(iter(trajs.values())).columns) != "quarter_car":  # 6(b)-7(b): the quarter car's
         return [_vehicle_comparison_figure(trajs, config, out / "comparison.png", colours, note)]
     paths = []
-    static = _driven(config).static_tire_load_N
+    static = _static_load(config)
     bs = trajs.get("backstepping")
     if bs is not None:
         c = bs.columns
@@ -604,7 +602,7 @@ def _comparison_figure(trajs: dict, config, path: Path, colours: dict, note: str
                 ax.axhline(-u_max, color="k", ls="--", lw=0.6)
             ax.plot(t, c[col], color=colour, lw=0.8)
             if col == "F_z":
-                ax.axhline(_driven(config).static_tire_load_N, color=_BLUE, ls="--", lw=0.6)
+                ax.axhline(_static_load(config), color=_BLUE, ls="--", lw=0.6)
             ax.grid(True, alpha=0.3)
             if len(t) > 1:
                 ax.set_xlim(float(t[0]), float(t[-1]))
@@ -628,14 +626,8 @@ def _comparison_figure(trajs: dict, config, path: Path, colours: dict, note: str
 
 #: Each vehicle's panel grid of its corners (config.CORNERS, in column order).
 _CORNER_GRID = {"full_car": (2, 2), "half_car": (2, 1)}  # rows, columns: front above rear, left beside right
-_CORNER_COLOURS = {
-    "f": "#1f77b4",
-    "r": "#ff7f0e",
-    "fl": "#1f77b4",
-    "fr": "#ff7f0e",
-    "rl": "#2ca02c",
-    "rr": "#9467bd",
-}  # the recording's corner colours, tab10
+#: The corners' colours (tsfnn.vehicle_interface.CORNER_COLOURS, the recordings' too) as matplotlib's hex.
+_CORNER_COLOURS = {c: "#{:02x}{:02x}{:02x}".format(*rgb) for c, rgb in CORNER_COLOURS.items()}
 
 
 def _fault_words(config) -> str:
@@ -666,17 +658,12 @@ def _faulted_at(c, corner: str, vehicle) -> float | None:
     return float(c["t"][change[0]]) if change.size else None
 
 
-def static_tire_load(config, corner: str) -> float | None:
-    """The static tire load of a half or full car's ``corner`` (N): its share of the sprung weight by the lever rule
-    plus its wheel's weight. The front axle carries m_s g b / (a + b), the rear m_s g a / (a + b), split between
-    left and right on the full car; the half car is the left half of the car (m_s / 2 on its one wheel per axle,
-    tsfnn.vehicles), so either way a front wheel carries (m_s / 2) g b / (a + b) + m_us_front g. None when the
-    configuration has no [vehicle] dimensions."""
-    v = getattr(config, "vehicle", None)
+def _static_load(config, kind: str = "quarter_car", corner: str = "") -> float | None:
+    """The static tire load of ``corner`` (N; :func:`tsfnn.vehicle_interface.static_tire_loads_N`): the quarter car's
+    (m_s + m_us) g of the car driven, a half or full car's corner's share; None when the configuration has no
+    [vehicle] dimensions."""
     try:
-        front = corner.startswith("f")
-        share = (v.b if front else v.a) / (v.a + v.b) / 2
-        return (v.m_s * share + (v.m_us_front if front else v.m_us_rear)) * v.g
+        return static_tire_loads_N(config, kind)[corner]
     except AttributeError:
         return None
 
@@ -684,7 +671,7 @@ def static_tire_load(config, corner: str) -> float | None:
 def vehicle_figures(traj, config) -> list[tuple[str, Figure]]:
     """(file name, figure) of the half or full car's figures: Figs. 4, 5, 6(a), 7(a) with a panel per corner, and
     ``body_motion.png`` (heave, pitch, roll). Every title names the vehicle, the controller and the faults."""
-    kind = vehicle_of(traj, config)
+    kind = vehicle_type(config, traj.columns)
     corners = CORNERS[kind]
     full = kind == "full_car"
     c = traj.columns
@@ -737,7 +724,7 @@ def vehicle_figures(traj, config) -> list[tuple[str, Figure]]:
     def load(ax, corner):
         y = c[f"F_z_{corner}"]
         ax.plot(t, y, color=_RED, lw=0.9, label=f"F_z_{corner}")
-        static = static_tire_load(config, corner)
+        static = _static_load(config, kind, corner)
         if static is not None:
             ax.axhline(static, color=_BLUE, ls="--", lw=0.8, label=f"static share {static:.5g} N")
         ax.axhline(0.0, color="k", lw=0.6)
@@ -790,7 +777,7 @@ def _vehicle_comparison_figure(trajs: dict, config, path: Path, colours: dict, n
     """Rows heave, pitch, (roll), travel, tire load and force, every corner overlaid in its colour; a column per
     controller; each row on a shared y-axis."""
     names = list(trajs)
-    kind = vehicle_of(next(iter(trajs.values())), config)
+    kind = vehicle_type(config, next(iter(trajs.values())).columns)
     corners = CORNERS[kind]
     full = kind == "full_car"
     rows = [("z", "heave z (m)"), ("theta", "pitch theta (rad)")] + ([("phi", "roll phi (rad)")] if full else [])

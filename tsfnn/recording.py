@@ -52,8 +52,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from .config import CORNERS as _CONFIG_CORNERS
 from .io import atomic_path
+from .vehicle_interface import CORNER_COLOURS, CORNER_TRACK, CORNERS, vehicle_type, wheel_radius_m
 
 __all__ = [
     "write_recording",
@@ -63,11 +63,8 @@ __all__ = [
     "view",
     "build_blueprint",
     "build_vehicle_blueprint",
-    "vehicle_type",
     "corner_names",
     "corner_positions",
-    "CORNERS",
-    "CORNER_COLOURS",
     "recording_path",
     "NoDisplayError",
     "SIGNALS",
@@ -801,23 +798,9 @@ def _log_events(rec, traj, plots: dict[str, np.ndarray] | None = None) -> None:
 # trajectory's z_s_c, the contract's small-angle corner heights z - x_c theta + y_c phi. The two differ at second
 # order: x_c (1 - cos theta), under 0.1 mm at 0.01 rad and x_c = 1.8 m.
 
-#: Corners of each vehicle with more than one (config.CORNERS), in the trajectory's column order.
-CORNERS = {kind: corners for kind, corners in _CONFIG_CORNERS.items() if kind != "quarter_car"}
-#: The road track under each corner (the half car drives on the left track, as the quarter car).
-CORNER_TRACK = {"f": "left", "r": "left", "fl": "left", "rl": "left", "fr": "right", "rr": "right"}
-#: One colour per corner, in every view (tab10).
-CORNER_COLOURS = {
-    "f": PALETTE[0],
-    "r": PALETTE[1],
-    "fl": PALETTE[0],
-    "fr": PALETTE[1],
-    "rl": PALETTE[2],
-    "rr": PALETTE[4],
-}
-
-# The drawing (m): wheel radius and half width, the CG's height at rest, the chassis box's half height and overhang
-# beyond the axles; the springs and the force arrow stand 0.22 m from the wheel towards the default eye (-y).
-WHEEL_RADIUS_M = 0.30
+# The drawing (m): the wheel's half width (its radius is the model file's, tsfnn.vehicle_interface.wheel_radius_m),
+# the CG's height at rest, the chassis box's half height and overhang beyond the axles; the springs and the force
+# arrow stand 0.22 m from the wheel towards the default eye (-y).
 _WHEEL_HALF_WIDTH_M = 0.10
 CG_HEIGHT_M = 0.80
 _BOX_HALF_HEIGHT_M = 0.12
@@ -826,14 +809,11 @@ _SIDE_M = -0.22
 _MOUNT_HEIGHT_M = CG_HEIGHT_M - _BOX_HALF_HEIGHT_M  # the suspension's top: the box's underside at rest
 
 
-def vehicle_type(config) -> str:
-    """``config.vehicle.type`` ("quarter_car" when the configuration has no [vehicle])."""
-    return str(getattr(getattr(config, "vehicle", None), "type", "quarter_car"))
-
-
 def corner_names(config) -> tuple[str, ...]:
-    """The vehicle's corners: ("fl", "fr", "rl", "rr"), ("f", "r"), or () for the quarter car."""
-    return CORNERS.get(vehicle_type(config), ())
+    """The corners drawn one by one: ("fl", "fr", "rl", "rr"), ("f", "r"), or () for the quarter car (drawn from
+    its model file, :func:`log_run`)."""
+    kind = vehicle_type(config)
+    return () if kind == "quarter_car" else CORNERS[kind]
 
 
 def corner_positions(config) -> dict[str, tuple[float, float]]:
@@ -966,7 +946,7 @@ def _log_vehicle_static(rec, config, corners) -> None:
             f"/world/{c}/wheel/tire",
             rr.Cylinders3D(
                 lengths=[2 * _WHEEL_HALF_WIDTH_M],
-                radii=[WHEEL_RADIUS_M],
+                radii=[wheel_radius_m(vehicle_type(config))],
                 quaternions=[axle],
                 colors=[(25, 25, 25)],
                 fill_mode="solid",
@@ -997,15 +977,16 @@ def _log_vehicle_frames(rec, config, corners, cols, t, frames, force_scale) -> N
     xyz = np.column_stack([np.zeros_like(z), np.zeros_like(z), CG_HEIGHT_M + z])
     rec.send_columns("/world/chassis", indexes=[tf], columns=rr.Transform3D.columns(translation=xyz, quaternion=quat))
     pos = corner_positions(config)
+    radius = wheel_radius_m(vehicle_type(config))  # m
     scale = force_scale if force_scale is not None else 0.3 / float(config.vehicle.u_max)
     for c in corners:
         x, y = pos[c]
         zr, zu, zs = cols[f"z_r_{c}"][frames], cols[f"z_u_{c}"][frames], cols[f"z_s_{c}"][frames]
         one = np.ones_like(zr)
-        for body, height in (("road", zr), ("wheel", WHEEL_RADIUS_M + zu)):
+        for body, height in (("road", zr), ("wheel", radius + zu)):
             xyz = np.column_stack([x * one, y * one, height])
             rec.send_columns(f"/world/{c}/{body}", indexes=[tf], columns=rr.Transform3D.columns(translation=xyz))
-        hub, mount = WHEEL_RADIUS_M + zu, _MOUNT_HEIGHT_M + zs
+        hub, mount = radius + zu, _MOUNT_HEIGHT_M + zs
         k_a, k_t = cols[f"K_a_{c}"], cols[f"K_t_{c}"]
         # Nominal = the corner's configured value, so a fault at this corner (and only there, at t = 0 too) turns
         # its coil red.

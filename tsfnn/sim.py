@@ -71,7 +71,7 @@ from .plant import COEFFICIENTS
 from .road import make_road
 from .rolling_tire import RollingRoad
 from .trajectory import BUMP_COLUMN, COLUMNS, MEASURED_COLUMNS, Divergence, Trajectory, vehicle_columns
-from .vehicle_interface import corner_column, tire_load_N, vehicle_type
+from .vehicle_interface import CORNER_TRACK, corner_column, tire_load_N, vehicle_type
 from .vehicles import make_plant
 
 #: Trajectory, Divergence and the column names live in tsfnn.trajectory; re-exported here, where runs come from.
@@ -114,7 +114,7 @@ def corner_roads(road, vehicle, corners: tuple[str, ...]):
 
     def sample(c: str, t):
         tc = np.asarray(t, dtype=float) - (lag if c.startswith("r") else 0.0)
-        return road.sample_track(tc, "right" if c in ("fr", "rr") else "left")
+        return road.sample_track(tc, CORNER_TRACK[c])
 
     return sample
 

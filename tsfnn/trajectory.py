@@ -16,7 +16,6 @@ from .config import CORNERS
 from .vehicle_interface import vehicle_type
 
 __all__ = [
-    "vehicle_of",
     "Trajectory",
     "Divergence",
     "COLUMNS",
@@ -66,22 +65,16 @@ def unit_of(column: str) -> str:
     raise KeyError(column)
 
 
-def vehicle_columns(vehicle_type: str) -> tuple[tuple[str, ...], dict[str, str]]:
+def vehicle_columns(kind: str) -> tuple[tuple[str, ...], dict[str, str]]:
     """The trajectory columns of a vehicle type in order, and the unit of each (SI). The quarter car's are
     :data:`COLUMNS`; the half and full car's: t, the chassis (heave, pitch, roll and their rates, then the
     accelerations: ddz is the centre of gravity's, gravity removed), then :data:`CORNER_COLUMNS` per corner."""
-    if vehicle_type == "quarter_car":
+    if kind == "quarter_car":
         names = COLUMNS
     else:
-        corners = CORNERS[vehicle_type]
-        names = ("t",) + _CHASSIS[vehicle_type] + tuple(f"{name}_{k}" for k in corners for name in CORNER_COLUMNS)
+        corners = CORNERS[kind]
+        names = ("t",) + _CHASSIS[kind] + tuple(f"{name}_{k}" for k in corners for name in CORNER_COLUMNS)
     return names, {c: unit_of(c) for c in names}
-
-
-def vehicle_of(traj, config) -> str:
-    """ "quarter_car", "half_car" or "full_car": ``config.vehicle.type`` where the config has one, else what the
-    columns hold (``z_s_fl``: a full car; :func:`tsfnn.vehicle_interface.vehicle_type`)."""
-    return vehicle_type(config, traj.columns)
 
 
 @dataclass

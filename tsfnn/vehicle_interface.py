@@ -17,6 +17,7 @@ the corners and their column suffix    :func:`corners`, :func:`corner_column`
 static loads (suspension, tire)        :func:`static_loads_N` (the plants' rest lengths, eq. (2), metrics)
 F_z of eq. (2)                         :func:`tire_load_N`
 the colour of each corner              :data:`CORNER_COLOURS` (figures and recordings)
+the road track under each corner       :data:`CORNER_TRACK` (the loop's roads, the recordings' profiles)
 the wheel radius                       :func:`wheel_radius_m`, read from the vehicle's MJCF file
 =====================================  ====================================================================
 
@@ -44,6 +45,7 @@ __all__ = [
     "VEHICLE_TYPES",
     "CORNERS",
     "CORNER_COLOURS",
+    "CORNER_TRACK",
     "MODEL_FILES",
     "vehicle_type",
     "corners",
@@ -59,6 +61,10 @@ _MODEL_DIR = Path(__file__).resolve().parent.parent / "models"
 MODEL_FILES = {kind: _MODEL_DIR / f"{kind}.xml" for kind in VEHICLE_TYPES}
 #: The wheel's visual cylinder in each model file (the corner name follows the underscore on a vehicle).
 _TIRE_GEOM = {"quarter_car": "wheel_tire", "half_car": "tire_{}", "full_car": "tire_{}"}
+
+#: The road track under each corner: fl, rl on the left track, fr, rr on the right one; the half car and the
+#: quarter car drive on the left track.
+CORNER_TRACK = {"": "left", "f": "left", "r": "left", "fl": "left", "rl": "left", "fr": "right", "rr": "right"}
 
 #: One colour per corner in every view (figures and recordings): tab10, matplotlib's default cycle, as 8-bit RGB.
 CORNER_COLOURS = {
