@@ -21,6 +21,7 @@ from tsfnn.vehicle_interface import (
     MujocoPlant,
     Plant,
     corner_column,
+    corner_positions,
     static_loads_N,
     static_tire_loads_N,
     vehicle_type,
@@ -127,6 +128,9 @@ def test_vehicle_corners_take_the_same_assembly(kind):
         np.testing.assert_array_equal(c[f"F_z_{corner}"], F_z)
         assert c[f"F_z_{corner}"][0] == pytest.approx(static[corner], rel=1e-9)  # at rest: the static share
     assert vehicle_type(None, c) == kind  # read from the columns alone
+    pos = corner_positions(cfg)  # where the recordings draw the wheels: the plant's lever arms
+    assert [pos[k] for k in plant.corner_names] == list(zip(plant.corner_x, plant.corner_y))
+    assert pos[CORNERS[kind][0]] == (cfg.vehicle.a, 0.0 if kind == "half_car" else cfg.vehicle.track_front / 2)
 
 
 def test_static_loads_are_the_lever_rule_and_the_half_car_is_the_left_half():

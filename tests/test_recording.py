@@ -332,8 +332,8 @@ def test_vehicle_pose_follows_the_contract(vehicle_runs, vehicle):
     small angles) to second order; the wheels stand at their corners at rest radius + z_u_c."""
     from scipy.spatial.transform import Rotation
 
-    from tsfnn.recording import CG_HEIGHT_M, corner_positions
-    from tsfnn.vehicle_interface import wheel_radius_m
+    from tsfnn.recording import CG_HEIGHT_M
+    from tsfnn.vehicle_interface import corner_positions, wheel_radius_m
 
     config, traj, _, entities, _, _ = vehicle_runs[vehicle]
     t, tr = _column(entities, "/world/chassis", "Transform3D:translation")
@@ -354,7 +354,7 @@ def test_vehicle_pose_follows_the_contract(vehicle_runs, vehicle):
 
 
 def test_vehicle_road_profile_passes_under_both_axles(vehicle_runs):
-    from tsfnn.recording import corner_positions
+    from tsfnn.vehicle_interface import corner_positions
 
     config, traj, _, entities, _, _ = vehicle_runs["full_car"]
     pos = corner_positions(config)
@@ -399,8 +399,7 @@ def test_a_real_full_car_run_is_recorded(tmp_path):
     pytest.importorskip("tsfnn.vehicles")  # the half and full car
     from scipy.spatial.transform import Rotation
 
-    from tsfnn.recording import corner_positions
-    from tsfnn.vehicle_interface import wheel_radius_m
+    from tsfnn.vehicle_interface import corner_positions, wheel_radius_m
 
     config = experiment_from_mapping(
         {

@@ -53,7 +53,7 @@ import mujoco
 import numpy as np
 
 from .io import atomic_path
-from .vehicle_interface import CORNER_COLOURS, CORNER_TRACK, CORNERS, vehicle_type, wheel_radius_m
+from .vehicle_interface import CORNER_COLOURS, CORNER_TRACK, CORNERS, corner_positions, vehicle_type, wheel_radius_m
 
 __all__ = [
     "write_recording",
@@ -64,7 +64,6 @@ __all__ = [
     "build_blueprint",
     "build_vehicle_blueprint",
     "corner_names",
-    "corner_positions",
     "recording_path",
     "NoDisplayError",
     "SIGNALS",
@@ -814,17 +813,6 @@ def corner_names(config) -> tuple[str, ...]:
     its model file, :func:`log_run`)."""
     kind = vehicle_type(config)
     return () if kind == "quarter_car" else CORNERS[kind]
-
-
-def corner_positions(config) -> dict[str, tuple[float, float]]:
-    """(x, y) of each corner from the centre of gravity (m; x forward, y left): the contract's a, -b, +-track / 2;
-    the half car's wheels at y = 0."""
-    v = config.vehicle
-    a, b = float(v.a), float(v.b)
-    if vehicle_type(config) == "half_car":
-        return {"f": (a, 0.0), "r": (-b, 0.0)}
-    tf, tr = float(v.track_front) / 2, float(v.track_rear) / 2
-    return {"fl": (a, tf), "fr": (a, -tf), "rl": (-b, tr), "rr": (-b, -tr)}
 
 
 def _vehicle_speed(config) -> float:

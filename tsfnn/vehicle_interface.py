@@ -18,6 +18,7 @@ static loads (suspension, tire)        :func:`static_loads_N` (the plants' rest 
 F_z of eq. (2)                         :func:`tire_load_N`
 the colour of each corner              :data:`CORNER_COLOURS` (figures and recordings)
 the road track under each corner       :data:`CORNER_TRACK` (the loop's roads, the recordings' profiles)
+where each corner is                   :func:`corner_positions` (the plants' lever arms, the recordings)
 the wheel radius                       :func:`wheel_radius_m`, read from the vehicle's MJCF file
 =====================================  ====================================================================
 
@@ -50,6 +51,7 @@ __all__ = [
     "vehicle_type",
     "corners",
     "corner_column",
+    "corner_positions",
     "static_loads_N",
     "static_tire_loads_N",
     "tire_load_N",
@@ -98,6 +100,22 @@ def corner_column(name: str, corner: str) -> str:
     """The trajectory column of quantity ``name`` at ``corner``: ``z_s_fl``; the quarter car's corner ``""`` adds no
     suffix (``z_s``)."""
     return f"{name}_{corner}" if corner else name
+
+
+def corner_positions(vehicle, kind: str | None = None) -> dict[str, tuple[float, float]]:
+    """(x, y) of each corner of a half or full car from its centre of gravity (m; x forward, y left): the front
+    axle at a, the rear at -b, the left wheels at + track / 2 and the right ones at - track / 2 of their axle; the
+    half car's wheels on the centre line (y = 0). ``vehicle``: a ``[vehicle]`` (or an experiment); ``kind``:
+    default its type."""
+    v = _vehicle_section(vehicle)
+    kind = kind or str(v.type)
+    out = {}
+    for c in CORNERS[kind]:
+        front = c.startswith("f")
+        track = float(v.track_front if front else v.track_rear)
+        side = 0.0 if kind == "half_car" else (0.5 if c.endswith("l") else -0.5)
+        out[c] = (float(v.a) if front else -float(v.b), side * track)
+    return out
 
 
 def static_loads_N(config, kind: str | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -51,7 +51,7 @@ import numpy as np
 
 from .config import CORNERS, PlantConfig, SimConfig, VehicleConfig
 from .plant import _INTEGRATORS, COEFFICIENTS, QuarterCar
-from .vehicle_interface import MODEL_FILES, MujocoPlant, static_loads_N, tire_radius_m
+from .vehicle_interface import MODEL_FILES, MujocoPlant, corner_positions, static_loads_N, tire_radius_m
 
 __all__ = [
     "HalfCar",
@@ -102,12 +102,9 @@ class _Vehicle(MujocoPlant):
         v = vehicle
         half = self.TYPE == "half_car"
         # Corner geometry and per-axle values.
-        front = [c.startswith("f") for c in corners]
-        self.corner_x = np.array([v.a if f else -v.b for f in front])
-        track = {True: v.track_front, False: v.track_rear}
-        self.corner_y = np.array(
-            [0.0 if half else (0.5 if c.endswith("l") else -0.5) * track[f] for c, f in zip(corners, front)]
-        )
+        pos = corner_positions(v, self.TYPE)
+        self.corner_x = np.array([pos[c][0] for c in corners])  # m, ahead of the CG
+        self.corner_y = np.array([pos[c][1] for c in corners])  # m, left of the CG
         self.m_us = np.array([v.corner_value("m_us", c) for c in corners])
         self.nominal = {k: np.array([v.corner_value(k, c) for c in corners]) for k in COEFFICIENTS}  # (n_c,) each
         #: the chassis' masses: the sprung mass, then the pitch (and roll) inertia; the half car is the left half

@@ -216,7 +216,7 @@ class SuspensionEnv(gym.Env):
         F_z = logs.F_z.item if logs.F_z is not None else None
         self._items = logs.x.item, logs.acc.item, logs.u.item, F_z, sim.z_r.item, sim.dz_r.item
         self._changes = sim.coefficient_changes  # the live list: a fault appends to it
-        self._static, self._g = sim.plant.config.static_tire_load_N, sim.plant.config.g  # the car driven
+        self._static, self._g = float(sim.plant.static_tire_loads_N[0]), sim.plant.gravity_mps2  # the car driven
         self._observe = sim.observation
         self._fast_terms = None
         if sim.compiled:  # the ideal loop compiled: its logs' terms in one compiled call (tsfnn._numba.reward_terms)
