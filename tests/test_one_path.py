@@ -10,10 +10,11 @@ import math
 import numpy as np
 import pytest
 
-from tsfnn.config import CORNERS, experiment_from_mapping
+from tsfnn.config import CORNERS, TireConfig, experiment_from_mapping
 from tsfnn.metrics import compute_metrics
 from tsfnn.plant import MODEL_PATH, QuarterCar
 from tsfnn.road import make_road
+from tsfnn.rolling_tire import DEFAULT_RADIUS_M
 from tsfnn.sim import COLUMNS, Simulation
 from tsfnn.vehicle_interface import (
     CORNER_COLOURS,
@@ -155,6 +156,8 @@ def test_corner_names_columns_tracks_and_colours():
 
 
 def test_wheel_radius_is_read_from_the_model_file(tmp_path):
+    # [tire] radius defaults to the models' wheel (a config needs no MuJoCo model): held to every model file here
+    assert {wheel_radius_m(kind) for kind in CORNERS} == {TireConfig().radius} == {DEFAULT_RADIUS_M}
     text = MODEL_PATH.read_text()
     assert 'name="wheel_tire"' in text and 'size="0.30 0.10"' in text
     other = tmp_path / "quarter_car.xml"
