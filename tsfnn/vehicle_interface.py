@@ -13,13 +13,14 @@ Each vehicle fact has one owner here, which every other module asks:
 fact                                   owner
 =====================================  ====================================================================
 which vehicle a run is                 :func:`vehicle_type` (``config.vehicle.type``, else the columns)
-the corners and their column suffix    :func:`corners`, :func:`corner_column`
+the corners and their column suffix    :data:`CORNERS` (:mod:`tsfnn.config`'s), :func:`corner_column`
 static loads (suspension, tire)        :func:`static_loads_N` (the plants' rest lengths, eq. (2), metrics)
 F_z of eq. (2)                         :func:`tire_load_N`
 the colour of each corner              :data:`CORNER_COLOURS` (figures and recordings)
 the road track under each corner       :data:`CORNER_TRACK` (the loop's roads, the recordings' profiles)
 where each corner is                   :func:`corner_positions` (the plants' lever arms, the recordings)
 the wheel radius                       :func:`wheel_radius_m`, read from the vehicle's MJCF file
+                                       (:func:`tire_radius_m` from a compiled model)
 =====================================  ====================================================================
 
 The static loads: the suspension of corner c carries the sprung mass's share F_a_c and its tire F_a_c + m_us_c g.
@@ -49,13 +50,13 @@ __all__ = [
     "CORNER_TRACK",
     "MODEL_FILES",
     "vehicle_type",
-    "corners",
     "corner_column",
     "corner_positions",
     "static_loads_N",
     "static_tire_loads_N",
     "tire_load_N",
     "wheel_radius_m",
+    "tire_radius_m",
 ]
 
 _MODEL_DIR = Path(__file__).resolve().parent.parent / "models"
@@ -89,11 +90,6 @@ def vehicle_type(config, columns=None) -> str:
     if columns is not None:
         return "full_car" if "z_s_fl" in columns else "half_car" if "z_s_f" in columns else "quarter_car"
     return "quarter_car"
-
-
-def corners(kind: str) -> tuple[str, ...]:
-    """The corners of a vehicle type, in column order (``("",)`` for the quarter car)."""
-    return CORNERS[kind]
 
 
 def corner_column(name: str, corner: str) -> str:
