@@ -1,6 +1,7 @@
 """Reliability: random valid configs run or report divergence, never crash; random invalid values get the clean
 one-line error; outputs are atomic. docs/reliability.md lists what is tried here."""
 
+import dataclasses
 import math
 import os
 import subprocess
@@ -12,7 +13,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tsfnn.config import ConfigError, experiment_from_mapping
+from tsfnn.config import ConfigError, experiment_from_mapping, load_experiment
 from tsfnn.io import atomic_path, atomic_write_text
 from tsfnn.sim import COLUMNS, simulate
 
@@ -743,8 +744,62 @@ def test_divergence_hint_points_at_the_controller_when_the_integrator_is_stable(
     assert "is inside RK4's limit" in hint and "k/gamma = 1e+04" in hint and "sampled-data limit" in hint, hint
     cfg = experiment_from_mapping({"controller": {"type": "tsfnn", "rules": "diagonal", "k": 10.0, "gamma": 0.0}})
     assert "sign law" in stability_hint(cfg, 0.01)
-    cfg = experiment_from_mapping({"controller": {"type": "passive"}})
+    cfg = experiment_from_mapping({"controller": {"type": "skyhook"}})
     assert "sim.divergence_limit = 10" in stability_hint(cfg, 0.01) and "plant.u_max" in stability_hint(cfg, 0.01)
+
+
+def test_a_divergence_the_passive_car_shares_says_the_plant_did_it():
+    # The paper scenario from rest with a 3 cm state limit: the wheel passes it over the rock whatever the controller
+    # (z_u reaches 3.5 cm), so the hint names the plant, not the gains; a controller that destabilises the car does
+    # not.
+    over = load_experiment(PAPER, ["sim.divergence_limit=0.03", "sim.duration=10.5", "sim.initial_state=[0,0,0,0]"])
+    passive = simulate(
+        load_experiment(
+            PAPER,
+            [
+                "sim.divergence_limit=0.03",
+                "sim.duration=10.5",
+                "sim.initial_state=[0,0,0,0]",
+                'controller={type="passive"}',
+            ],
+        )
+    )
+    assert passive.divergence is not None and "the passive car (no force) passed the limit" in passive.divergence.hint
+    assert "the plant itself did it" in passive.divergence.hint and "sanity bound" in passive.divergence.hint
+    sky = simulate(
+        load_experiment(
+            PAPER,
+            [
+                "sim.divergence_limit=0.03",
+                "sim.duration=10.5",
+                "sim.initial_state=[0,0,0,0]",
+                'controller={type="skyhook"}',
+            ],
+        )
+    )
+    assert sky.divergence is not None, "skyhook keeps the wheel within 3 cm: pick a smaller limit"
+    t = f"{passive.divergence.time_s:.6g}"
+    assert f"the passive car of this experiment passes the limit too (at t = {t} s)" in sky.divergence.hint
+
+    class Unstable:  # positive feedback on the body's speed: the controller's own divergence
+        def compute(self, t, x, u_prev):
+            return 3.0e5 * x[1]
+
+    own = simulate(
+        dataclasses.replace(over, sim=dataclasses.replace(over.sim, divergence_limit=1.0)), controller=Unstable()
+    )
+    assert own.divergence is not None and own.divergence.time_s < 10.0  # before the rock
+    assert "passive car" not in own.divergence.hint and "check the controller's gains" in own.divergence.hint
+
+
+def test_the_full_cars_rear_corner_fault_runs_and_its_divergence_at_the_default_limit_names_the_plant():
+    # The x50 tire on a rear corner drives that wheel at 14.5 m/s over the rock (passive too): past the default
+    # limit of 10, inside the 50 of experiments/full_car.toml.
+    path = ROOT / "experiments" / "full_car.toml"
+    sets = ["faults.0.corner=rl", "sim.duration=10.4", 'controller={type="skyhook"}']
+    assert simulate(load_experiment(path, sets)).divergence is None
+    stopped = simulate(load_experiment(path, [*sets, "sim.divergence_limit=10"])).divergence
+    assert stopped is not None and "the passive car of this experiment passes the limit too" in stopped.hint
 
 
 def test_a_road_beyond_mujocos_limit_is_a_divergence_not_a_silent_reset(tmp_path, capsys):

@@ -9,7 +9,10 @@ theory: 2 sqrt 2 = 2.83); Euler, implicit and implicitfast stay bounded at 1.81 
 MuJoCo's implicit integrators are implicit in the *velocity* derivatives (dampers) only, so a stiff spring limits
 them just as it limits semi-implicit Euler; they are not unconditionally stable here.
 
-When omega dt is inside the limit the integrator is not the cause, and the hint points at the loop: the T-S FNN's
+When omega dt is inside the limit the integrator is not the cause. If the passive car of the same experiment passes
+the limit too (``tsfnn.sim`` simulates it up to half a second past the divergence), or the run is the passive car,
+the plant itself did it and the hint says so: ``sim.divergence_limit`` is a sanity bound, and the motion may be real.
+Otherwise the hint points at the loop: the T-S FNN's
 compensator gain k/gamma against the control period (the sampled-data limit (k/gamma) T ~ 2 of
 docs/tsfnn_gains.md), saturation at ``plant.u_max``, or the state limit ``sim.divergence_limit`` itself (a large but
 real motion: a stiff fault from an initial offset, a large road input).
@@ -70,7 +73,26 @@ def stiffest_mode(config, time_s: float) -> tuple[float, dict[str, float]]:
     return float(np.max(np.abs(eig))), coef
 
 
-def _controller_hint(config) -> str:
+def _plant_hint(config, passive_at) -> str | None:
+    """The hint when the plant itself diverges: a passive car, or ``passive_at()`` (the time, s, at which the
+    passive car of the same experiment passes the limit too, else None; called only here, it may simulate)."""
+    bound = config.sim.divergence_limit
+    limit = f"sim.divergence_limit = {bound:g} is a sanity bound: raise it if so large a motion is real"
+    if getattr(config.controller, "TYPE", "") == "passive":
+        return f"the passive car (no force) passed the limit: the plant itself did it, not a controller; {limit}"
+    t = passive_at() if passive_at is not None else None
+    if t is not None:
+        return (
+            f"the passive car of this experiment passes the limit too (at t = {t:.6g} s): the plant did it, not the "
+            f"controller; {limit}"
+        )
+    return None
+
+
+def _controller_hint(config, passive_at=None) -> str:
+    plant_hint = _plant_hint(config, passive_at)
+    if plant_hint is not None:
+        return plant_hint
     c, T = config.controller, config.sim.control_period
     if getattr(c, "TYPE", "") == "tsfnn":
         k = np.broadcast_to(np.asarray(c.k, float), (4,))
@@ -93,9 +115,9 @@ def _controller_hint(config) -> str:
     )
 
 
-def stability_hint(config, time_s: float) -> str:
-    """One line: omega dt of the stiffest mode at ``time_s`` against the integrator's limit, else the loop's
-    suspects."""
+def stability_hint(config, time_s: float, passive_at=None) -> str:
+    """One line: omega dt of the stiffest mode at ``time_s`` against the integrator's limit, else the plant itself
+    (a passive car, or ``passive_at()`` says the passive car diverges too) or the loop's suspects."""
     omega, coef = stiffest_mode(config, time_s)
     dt, integ = config.sim.dt, config.sim.integrator
     limit = STABILITY_LIMITS[integ]
@@ -111,7 +133,7 @@ def stability_hint(config, time_s: float) -> str:
         )
     return (
         f"{where}: omega*dt = {wdt:.3g} is inside {integ}'s limit {limit:.3g}, so not the integrator; "
-        + _controller_hint(config)
+        + _controller_hint(config, passive_at)
     )
 
 
@@ -139,9 +161,10 @@ def _reset_divergence(traj: Trajectory, config) -> Divergence | None:
     )
 
 
-def vehicle_hint(plant, config) -> str:
+def vehicle_hint(plant, config, passive_at=None) -> str:
     """One line for a half or full car's divergence: the stiffest mode of the plant's linear model in force (faults
-    applied) against the integrator's limit, else the loop's suspects."""
+    applied) against the integrator's limit, else the plant itself or the loop's suspects (as
+    :func:`stability_hint`)."""
     A, _, _ = plant.linear_model()
     omega = float(np.max(np.abs(np.linalg.eigvals(A))))
     dt, integ = config.sim.dt, config.sim.integrator
@@ -149,6 +172,9 @@ def vehicle_hint(plant, config) -> str:
     where = f"stiffest mode of the {plant.TYPE} omega = {omega:.4g} rad/s: omega*dt = {omega * dt:.3g}"
     if omega * dt > limit:
         return f"{where} > {limit:.3g}, the stability limit of {integ}; make sim.dt smaller than {limit / omega:.3g} s"
+    plant_hint = _plant_hint(config, passive_at)
+    if plant_hint is not None:
+        return f"{where} is inside {integ}'s limit {limit:.3g}, so not the integrator; {plant_hint}"
     return (
         f"{where} is inside {integ}'s limit {limit:.3g}, so not the integrator; check the controller's gains at "
         f"sim.control_period = {config.sim.control_period:g} s and sim.divergence_limit = "
@@ -156,18 +182,20 @@ def vehicle_hint(plant, config) -> str:
     )
 
 
-def diagnose(traj: Trajectory, config, plant=None) -> Trajectory:
+def diagnose(traj: Trajectory, config, plant=None, passive_at=None) -> Trajectory:
     """Give ``traj.divergence`` its hint (and report a reset-hidden divergence); returns ``traj``, changed in place.
 
     ``plant``: the run's plant as it ended (:class:`tsfnn.vehicle_interface.Plant`); a half or full car's hint
-    comes from its linear model in force (:func:`vehicle_hint`), so it is needed there."""
+    comes from its linear model in force (:func:`vehicle_hint`), so it is needed there. ``passive_at``: called
+    (once, only when the integrator is not the cause) for the time the passive car of the experiment passes the
+    limit too, or None (``tsfnn.sim`` simulates it)."""
     div = traj.divergence
     if len(getattr(plant, "corner_names", ("",))) > 1:
         if div is not None and not div.hint:
-            div.hint = vehicle_hint(plant, config)
+            div.hint = vehicle_hint(plant, config, passive_at)
         return traj
     if div is None:
         traj.divergence = _reset_divergence(traj, config)
     elif not div.hint:
-        div.hint = stability_hint(config, div.time_s)
+        div.hint = stability_hint(config, div.time_s, passive_at)
     return traj

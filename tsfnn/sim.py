@@ -366,7 +366,8 @@ class Simulation:
             cols[c] = v[:m]
         names, _ = vehicle_columns(plant.TYPE)
         traj = self._assemble(cols, names + tuple(logs.extra), self._wall_s)
-        diagnose(traj, self.config, plant)  # the divergence's one-line hint, and a divergence MuJoCo's reset would hide
+        # the divergence's one-line hint, and a divergence MuJoCo's reset would hide
+        diagnose(traj, self.config, plant, lambda: passive_passes_limit(self.config, traj.divergence.time_s))
         self.divergence = traj.divergence
         return traj
 
@@ -395,6 +396,18 @@ def simulate(
     finally:
         sim.close()
     return sim.trajectory()
+
+
+def passive_passes_limit(config: ExperimentConfig, time_s: float, margin_s: float = 0.5) -> float | None:
+    """The time (s) at which the passive car of ``config`` (the same plant, road and faults, no force) passes
+    ``sim.divergence_limit``, simulated up to ``time_s + margin_s``; None when it does not (the divergence hint:
+    did the plant itself diverge?)."""
+    from .controllers import controller_config_from_mapping
+
+    sim_cfg = dataclasses.replace(config.sim, duration=min(config.sim.duration, time_s + margin_s))
+    passive = dataclasses.replace(config, controller=controller_config_from_mapping({"type": "passive"}), sim=sim_cfg)
+    div = simulate(passive).divergence
+    return None if div is None else div.time_s
 
 
 def memory_available_bytes() -> int | None:
