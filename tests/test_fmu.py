@@ -480,18 +480,6 @@ def test_a_batch_of_fmu_cases_on_the_local_pool_and_its_report(fmus, tmp_path):
     assert "fmu" in (out / "report.md").read_text()
 
 
-def _isolation_on_main() -> bool:
-    import tsfnn.batch.engine_local as engine
-
-    return "isolat" in (engine.__doc__ or "") + Path(engine.__file__).read_text()
-
-
-@pytest.mark.xfail(
-    not _isolation_on_main(),
-    reason="a worker that dies is retried and the case lost, and takes its pool with it, until the batch "
-    "isolates a case's worker death to that case (another branch)",
-    strict=False,
-)
 def test_an_fmu_whose_binary_segfaults_is_its_case_s_error_row_and_the_batch_goes_on(fmus, tmp_path):
     from tsfnn.batch import load_sweep, run_batch
 
