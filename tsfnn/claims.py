@@ -57,6 +57,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from . import markdown
 from .configtools import ConfigError, read_toml
 
 __all__ = [
@@ -772,21 +773,7 @@ def verdicts_markdown(verdicts: Sequence[Verdict]) -> list[str]:
                 f"**{v.verdict}**",
             ]
         )
-    return _md_table(header, rows)
-
-
-def _md_table(header: list, body: list[list]) -> list[str]:
-    try:
-        from .markdown import table
-    except ImportError:  # before the shared helper lands: the same escaping, here
-        import html
-
-        def cell(x: Any) -> str:
-            return html.escape(str(x), quote=False).replace("|", "\\|").replace("\n", " ")
-
-        lines = ["| " + " | ".join(cell(h) for h in header) + " |", "|" + "---|" * len(header)]
-        return lines + ["| " + " | ".join(cell(x) for x in row) + " |" for row in body]
-    return table(header, body)
+    return markdown.table(header, rows)
 
 
 def _plot(v: Verdict, path: Path) -> None:
