@@ -332,12 +332,13 @@ def test_a_report_with_a_broken_kept_file_is_one_line_and_writes_nothing(tmp_pat
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before  # nothing rewritten
 
 
-def test_a_report_leaves_no_comparison_or_plot_of_an_earlier_sweep(tmp_path):
+def test_a_report_leaves_no_comparison_or_plot_of_an_earlier_report(tmp_path):
     out = tmp_path / "batch"
     run_batch(_kept_batch(tmp_path), out, workers=1, progress=False)
     assert cli_main(["report", str(out)]) == 0 and (out / COMPARISON_FILE).is_file()
     (out / "report" / "vs_an_old_key.png").write_bytes(b"an earlier report's plot")
-    run_batch(_kept_batch(tmp_path, ("passive", "lqr"), keep=False), out, workers=1, resume=True, progress=False)
+    for kept in (out / "cases").glob("*/trajectory.parquet"):  # the kept trajectories removed since
+        kept.unlink()
     assert cli_main(["report", str(out)]) == 0
     assert not (out / COMPARISON_FILE).exists() and not (out / "report" / "vs_an_old_key.png").exists()
 
