@@ -19,7 +19,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,7 +27,7 @@ sys.path.insert(0, str(ROOT))
 from tsfnn.config import PlantConfig, SimConfig, load_experiment  # noqa: E402
 from tsfnn.road import make_road, road_config_from_mapping  # noqa: E402
 from tsfnn.rolling_tire import DEFAULT_RADIUS_M as R  # noqa: E402
-from tsfnn.rolling_tire import envelope_reference, surface_model  # noqa: E402
+from tsfnn.rolling_tire import envelope_reference, surface_hub_heights, surface_model  # noqa: E402
 from tsfnn.sim import simulate  # noqa: E402
 
 
@@ -48,14 +47,8 @@ def quasi_static(v=1.0, cell=0.005):
     plant, sim = dataclasses.replace(PlantConfig(), K_t=PlantConfig().K_t * 100), SimConfig()
     s = np.arange(-0.5, 2.5 + cell / 2, cell)
     model = surface_model(plant, sim, s, road.sample(s / v)[0], R, ring_mass_kg=4.0)
-    data = mujoco.MjData(model)
-    x, wheel = model.joint("road_x"), model.joint("wheel_z").qposadr[0]
     t = np.arange(0.0, 1.9 / v, sim.dt)
-    z_u = np.empty(t.size)
-    for k, tk in enumerate(t):
-        data.qpos[x.qposadr[0]], data.qvel[x.dofadr[0]] = -v * tk, -v
-        z_u[k] = data.qpos[wheel]
-        mujoco.mj_step(model, data)
+    z_u = surface_hub_heights(model, v, t)
     locus, _ = envelope_reference(road.sample, t[::10], R, v, spacing_m=0.0005)
     return v * t, road.sample(t)[0], v * t[::10], locus, z_u
 

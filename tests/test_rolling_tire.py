@@ -4,14 +4,13 @@ MuJoCo height-field model against the envelope, and the tire in the loop."""
 import dataclasses
 import math
 
-import mujoco
 import numpy as np
 import pytest
 from scipy.integrate import cumulative_trapezoid
 
 from tsfnn.config import ConfigError, PlantConfig, SimConfig, load_experiment
 from tsfnn.road import make_road, road_config_from_mapping
-from tsfnn.rolling_tire import envelope, envelope_reference, surface_model
+from tsfnn.rolling_tire import envelope, envelope_reference, surface_hub_heights, surface_model
 from tsfnn.sim import simulate
 
 R = 0.30  # m
@@ -105,14 +104,8 @@ def test_the_height_field_model_follows_the_envelope_within_a_millimetre():
     road = _road(v, *ROCK_AND_POTHOLE)
     s = np.arange(-0.5, 2.5 + cell / 2, cell)
     model = surface_model(plant, sim, s, road.sample(s / v)[0], R, ring_mass_kg=4.0)
-    data = mujoco.MjData(model)
-    x, wheel = model.joint("road_x"), model.joint("wheel_z").qposadr[0]
     t = np.arange(0.0, 1.9 / v, sim.dt)
-    z_u = np.empty(t.size)
-    for k, tk in enumerate(t):
-        data.qpos[x.qposadr[0]], data.qvel[x.dofadr[0]] = -v * tk, -v
-        z_u[k] = data.qpos[wheel]
-        mujoco.mj_step(model, data)
+    z_u = surface_hub_heights(model, v, t)
     z_env, _ = envelope_reference(road.sample, t[::10], R, v, spacing_m=0.0005)
     assert np.abs(z_u[::10] - z_env).max() < 1e-3
     # The crests are reached (the rock's crest is convex; the pothole's bottom has a radius of curvature of

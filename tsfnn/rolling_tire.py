@@ -35,7 +35,15 @@ import numpy as np
 from .config import PlantConfig, SimConfig
 from .plant import MODEL_PATH
 
-__all__ = ["DEFAULT_RADIUS_M", "MAX_SPACING_M", "envelope", "envelope_reference", "RollingRoad", "surface_model"]
+__all__ = [
+    "DEFAULT_RADIUS_M",
+    "MAX_SPACING_M",
+    "envelope",
+    "envelope_reference",
+    "RollingRoad",
+    "surface_model",
+    "surface_hub_heights",
+]
 
 #: The models' wheel radius (models/quarter_car.xml): the default ``[tire] radius``, m.
 DEFAULT_RADIUS_M = 0.30
@@ -224,3 +232,16 @@ def surface_model(
             mujoco.mj_step(model, data)
         model.pair_margin[0] -= data.qpos[ring_q]
     return model
+
+
+def surface_hub_heights(model: mujoco.MjModel, speed_mps: float, t: np.ndarray) -> np.ndarray:
+    """Drive :func:`surface_model`'s road under the wheel at ``speed_mps`` (its joint written ``-v t`` before each
+    step) and return the hub's height z_u (m) at the times ``t`` (s, the model's steps from 0)."""
+    data = mujoco.MjData(model)
+    x, wheel = model.joint("road_x"), model.joint("wheel_z").qposadr[0]
+    z_u = np.empty(len(t))
+    for k, tk in enumerate(t):
+        data.qpos[x.qposadr[0]], data.qvel[x.dofadr[0]] = -speed_mps * tk, -speed_mps
+        z_u[k] = data.qpos[wheel]
+        mujoco.mj_step(model, data)
+    return z_u
