@@ -36,6 +36,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from tsfnn import markdown  # noqa: E402
 from tsfnn.config import experiment_from_mapping  # noqa: E402
 from tsfnn.sim import simulate  # noqa: E402
 
@@ -208,7 +209,7 @@ def table(rows: list[dict]) -> str:
         "at limit (%)",
         "diverged",
     )
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    body = []
     for r in rows:
         if r["label"] == "passive":
             kk, gg, ratio = "passive", "", ""
@@ -228,27 +229,23 @@ def table(rows: list[dict]) -> str:
                 f"{linear_zoh_radius(r['k'] / r['gamma'], r['control_period'], faulted=True):.4f}"
             )
         div = _fmt(r["diverged"]) + (f" at {r['diverged_at_s']:.3g} s" if r["diverged"] else "")
-        lines.append(
-            "| "
-            + " | ".join(
-                [
-                    _fmt(r["control_period"] * 1000),
-                    kk,
-                    gg,
-                    ratio,
-                    radius,
-                    _fmt(r["ie2_0_10"]),
-                    _fmt(r["ie2_10_20"]),
-                    _fmt(r["t_1mm_s"]),
-                    _fmt(r["u_peak_N"], 4),
-                    _fmt(r["tv_Nps"]),
-                    _fmt(r["sat_pct"], 2),
-                    div,
-                ]
-            )
-            + " |"
+        body.append(
+            [
+                _fmt(r["control_period"] * 1000),
+                kk,
+                gg,
+                ratio,
+                radius,
+                _fmt(r["ie2_0_10"]),
+                _fmt(r["ie2_10_20"]),
+                _fmt(r["t_1mm_s"]),
+                _fmt(r["u_peak_N"], 4),
+                _fmt(r["tv_Nps"]),
+                _fmt(r["sat_pct"], 2),
+                div,
+            ]
         )
-    return "\n".join(lines)
+    return "\n".join(markdown.table(head, body))
 
 
 def main(argv=None) -> int:

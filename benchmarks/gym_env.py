@@ -53,6 +53,7 @@ import gymnasium  # noqa: E402
 from closed_loop import bare_loop_s  # noqa: E402
 
 import tsfnn.envs  # noqa: E402, F401
+from tsfnn import markdown  # noqa: E402
 
 
 def episode_s(env, action) -> tuple[float, float, int]:
@@ -120,7 +121,7 @@ def main() -> None:
     action = np.array([0.1], np.float32)  # 300 N
     n_steps = config.sim.n_steps
     print(f"load average {os.getloadavg()[0]:.2f} (2-core machine); {n_steps} physics steps")
-    print("| case | CPU time (s) | bare CPU (s) | CPU ratio (range) | wall ratio |\n|---|---:|---:|---:|---:|")
+    table = []
     cases = (
         ("env.unwrapped", made.unwrapped),
         ("gymnasium.make", made),
@@ -138,10 +139,17 @@ def main() -> None:
         wall_r = statistics.median(r[1] / r[3] for r in rows)
         cpu, b_cpu = statistics.median(r[0] for r in rows), statistics.median(r[2] for r in rows)
         bare_step_us.append(b_cpu / n_steps * 1e6)
-        print(
-            f"| {label}, {args.duration:g} s, constant action | {cpu:.3f} | {b_cpu:.3f} | "
-            f"{statistics.median(cpu_r):.2f} ({cpu_r[0]:.2f}-{cpu_r[-1]:.2f}) | {wall_r:.2f} |"
+        table.append(
+            [
+                f"{label}, {args.duration:g} s, constant action",
+                f"{cpu:.3f}",
+                f"{b_cpu:.3f}",
+                f"{statistics.median(cpu_r):.2f} ({cpu_r[0]:.2f}-{cpu_r[-1]:.2f})",
+                f"{wall_r:.2f}",
+            ]
         )
+    head = ["case", "CPU time (s)", "bare CPU (s)", "CPU ratio (range)", "wall ratio"]
+    print("\n".join(markdown.table(head, table, align="lrrrr")))
     made_us, limited_us = wrapper_us(made.unwrapped, action)
     print(
         f"wrappers per step (CPU): OrderEnforcing + PassiveEnvChecker {made_us:.2f} us, with TimeLimit "

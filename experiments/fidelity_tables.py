@@ -19,6 +19,7 @@ from collections import defaultdict
 
 import numpy as np
 
+from tsfnn import markdown
 from tsfnn.batch import decode_cell, read_rows
 from tsfnn.cli import run_main
 
@@ -131,12 +132,12 @@ def metric_tables(data, out):
             if (metric == "zs_settle_1mm_s" and road == "iso") or (metric == "zs_peak_m" and road == "paper"):
                 continue  # ISO C never settles to 1 mm; on the paper road the peak is x0 = 20 mm at t = 0
             out.append(f"\n{ROAD_LABEL[road]}: {header}\n")
-            out.append("| plant | " + " | ".join(CTRL_LABEL[c] for c in CTRLS) + " |")
-            out.append("|---" * (len(CTRLS) + 1) + "|")
+            body = []
             for p in PLANTS:
                 cells = [cell(values(data, (p, road, c), metric, scale)) for c in CTRLS]
                 n = len(data.get((p, road, CTRLS[0]), {}))
-                out.append(f"| {PLANT_LABEL[p]}{'' if n > 1 else ' (1 run)'} | " + " | ".join(cells) + " |")
+                body.append([f"{PLANT_LABEL[p]}{'' if n > 1 else ' (1 run)'}", *cells])
+            out += markdown.table(["plant", *(CTRL_LABEL[c] for c in CTRLS)], body)
 
 
 def paired(data, a, b, metric):
@@ -161,17 +162,16 @@ def comparison_tables(data, out):
             f"\n{ROAD_LABEL[road]}: a_w of the T-S FNN / a_w of passive, per seed: mean (min-max), and on how "
             "many seeds the T-S FNN is better (< 1); then the same for z_s RMS\n"
         )
-        out.append(
-            "| plant | a_w k=10 / passive | a_w k=0 / passive | z_s RMS k=10 / passive | z_s RMS k=0 / passive |"
-        )
-        out.append("|---|---|---|---|---|")
+        body = []
         for p in PLANTS:
             cells = [
                 ratio_cell(paired(data, (p, road, t), (p, road, "passive"), m))
                 for m in (metric, "zs_rms_m")
                 for t in ("tsfnn10", "tsfnn0")
             ]
-            out.append(f"| {PLANT_LABEL[p]} | " + " | ".join(cells) + " |")
+            body.append([PLANT_LABEL[p], *cells])
+        head = ["plant", "a_w k=10 / passive", "a_w k=0 / passive", "z_s RMS k=10 / passive", "z_s RMS k=0 / passive"]
+        out += markdown.table(head, body)
 
     for road in ROADS:
         out.append(
@@ -179,8 +179,7 @@ def comparison_tables(data, out):
             "the seeds on which each controller is the best, and the seeds with exactly the order of the "
             "means\n"
         )
-        out.append("| plant | order of the mean a_w | best on (seeds) | same order on |")
-        out.append("|---|---|---|---|")
+        body = []
         for p in PLANTS:
             keys = [(p, road, c) for c in CTRLS]
             seeds = sorted(set.intersection(*(set(data.get(k, {})) for k in keys)))
@@ -194,7 +193,8 @@ def comparison_tables(data, out):
                 f"{CTRL_LABEL[CTRLS[i]]} {int(np.sum(best == i))}" for i in range(len(CTRLS)) if np.any(best == i)
             )
             same = int(np.sum([np.array_equal(np.argsort(a), order) for a in A]))
-            out.append(f"| {PLANT_LABEL[p]} | {order_txt} | {best_txt} (of {len(seeds)}) | {same}/{len(seeds)} |")
+            body.append([PLANT_LABEL[p], order_txt, f"{best_txt} (of {len(seeds)})", f"{same}/{len(seeds)}"])
+        out += markdown.table(["plant", "order of the mean a_w", "best on (seeds)", "same order on"], body)
 
 
 def effect_tables(data, out):
@@ -202,8 +202,7 @@ def effect_tables(data, out):
     metric = "ddzs_wk_rms_mps2"
     for road in ROADS:
         out.append(f"\n{ROAD_LABEL[road]}: a_w under the plant / a_w on the ideal plant, per seed: mean (min-max)\n")
-        out.append("| plant | " + " | ".join(CTRL_LABEL[c] for c in CTRLS) + " |")
-        out.append("|---" * (len(CTRLS) + 1) + "|")
+        body = []
         for p in PLANTS[1:]:
             cells = []
             for c in CTRLS:
@@ -216,7 +215,8 @@ def effect_tables(data, out):
                     f"{np.mean(r):.3f}"
                     + (f" ({r.min():.3f}-{r.max():.3f})" if len(r) > 1 and r.max() - r.min() > 5e-4 else "")
                 )
-            out.append(f"| {PLANT_LABEL[p]} | " + " | ".join(cells) + " |")
+            body.append([PLANT_LABEL[p], *cells])
+        out += markdown.table(["plant", *(CTRL_LABEL[c] for c in CTRLS)], body)
 
 
 def pairwise_all(data, out):
@@ -230,13 +230,13 @@ def pairwise_all(data, out):
                 f"\n{ROAD_LABEL[road]}, plant {p!r}: seeds (of {len(seeds)}) on which the row has a lower "
                 "a_w than the column\n"
             )
-            out.append("| | " + " | ".join(CTRL_LABEL[c] for c in CTRLS) + " |")
-            out.append("|---" * (len(CTRLS) + 1) + "|")
+            body = []
             for a in keys:
                 cells = []
                 for b in keys:
                     cells.append("" if a == b else str(sum(data[a][s][metric] < data[b][s][metric] for s in seeds)))
-                out.append(f"| {CTRL_LABEL[a[2]]} | " + " | ".join(cells) + " |")
+                body.append([CTRL_LABEL[a[2]], *cells])
+            out += markdown.table(["", *(CTRL_LABEL[c] for c in CTRLS)], body)
 
 
 def c2_table(data, out):
@@ -247,8 +247,7 @@ def c2_table(data, out):
         "\nClaim C2 per seed: seeds on which the T-S FNN (k=10; k=0) has a lower a_w than the controller named, "
         "and than all four (deterministic paper-road rows: 1 run)\n"
     )
-    out.append("| road | plant | seeds | " + " | ".join(f"< {CTRL_LABEL[o]}" for o in others) + " | < all four |")
-    out.append("|---|---|---|" + "---|" * (len(others) + 1))
+    body = []
     for road in ROADS:
         for p in PLANTS:
             keys = {c: (p, road, c) for c in ["tsfnn10", "tsfnn0"] + others}
@@ -271,7 +270,8 @@ def c2_table(data, out):
                         cnt.append(sum(a(t, sd) < a(o, sd) for sd in seeds))
                 cells.append(f"{cnt[0]}; {cnt[1]}")
             road_txt = "paper" if road == "paper" else "ISO C"
-            out.append(f"| {road_txt} | {PLANT_LABEL[p]} | {len(seeds)} | " + " | ".join(cells) + " |")
+            body.append([road_txt, PLANT_LABEL[p], len(seeds), *cells])
+    out += markdown.table(["road", "plant", "seeds", *(f"< {CTRL_LABEL[o]}" for o in others), "< all four"], body)
 
 
 def extras(data, out):

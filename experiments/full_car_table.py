@@ -22,6 +22,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from tsfnn import markdown  # noqa: E402
 from tsfnn.batch import read_rows  # noqa: E402
 from tsfnn.claims import paired_ratio, ratio_cell  # noqa: E402
 from tsfnn.cli import run_main  # noqa: E402
@@ -70,7 +71,7 @@ def table(out_dir) -> str:
         groups.setdefault((plant_of(r.get("faults")), r["name"]), []).append(r)
     passive = {plant: groups.get((plant, "passive"), []) for plant in PLANTS}
     head = ["plant", "controller", *(h for h, _ in COLUMNS.values()), "seat a_v / passive"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    body = []
     controllers = list(dict.fromkeys(name for _, name in [*planned, *groups]))
     for plant in PLANTS:
         for name in controllers:
@@ -95,8 +96,8 @@ def table(out_dir) -> str:
                     pair_on=("road.seed",),
                 )
                 cells.append("" if v is None else f"{ratio_cell(v)} ({_g(v.min_ratio)}-{_g(v.max_ratio)})")
-            lines.append(f"| {label} | {name} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+            body.append([label, name, *cells])
+    return "\n".join(markdown.table(head, body))
 
 
 def main(argv=None) -> int:

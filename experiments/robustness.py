@@ -33,7 +33,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tsfnn import analysis  # noqa: E402
+from tsfnn import analysis, markdown  # noqa: E402
 from tsfnn.config import ConfigError, MismatchConfig, load_experiment  # noqa: E402
 from tsfnn.controllers import CONTROLLER_TYPES, controller_config_from_mapping  # noqa: E402
 from tsfnn.sim import simulate  # noqa: E402
@@ -62,12 +62,11 @@ def _cell(row) -> str:
 
 
 def eigen_table(plant, lins) -> str:
-    head = "| controller | order | " + " | ".join(f"x{f:g}" for f in FACTORS) + " |"
-    lines = [head, "|" + "---|" * (len(FACTORS) + 2)]
-    for label, lin in lins.items():
-        rows = analysis.stability_table(plant, lin, FACTORS)
-        lines.append(f"| {label} | {lin.order} | " + " | ".join(_cell(r) for r in rows) + " |")
-    return "\n".join(lines)
+    body = [
+        [label, lin.order, *(_cell(r) for r in analysis.stability_table(plant, lin, FACTORS))]
+        for label, lin in lins.items()
+    ]
+    return "\n".join(markdown.table(["controller", "order", *(f"x{f:g}" for f in FACTORS)], body))
 
 
 def _mass_cell(plant, lin, f: float) -> str:
@@ -80,11 +79,8 @@ def _mass_cell(plant, lin, f: float) -> str:
 
 def mass_table(plant, lins) -> str:
     """Closed-loop smallest damping with the truth's m_s multiplied, each controller designed on ``plant``."""
-    lines = ["| controller | " + " | ".join(f"m_s x{f:g}" for f in MASS_FACTORS) + " |"]
-    lines.append("|" + "---|" * (len(MASS_FACTORS) + 1))
-    for label, lin in lins.items():
-        lines.append(f"| {label} | " + " | ".join(_mass_cell(plant, lin, f) for f in MASS_FACTORS) + " |")
-    return "\n".join(lines)
+    body = [[label, *(_mass_cell(plant, lin, f) for f in MASS_FACTORS)] for label, lin in lins.items()]
+    return "\n".join(markdown.table(["controller", *(f"m_s x{f:g}" for f in MASS_FACTORS)], body))
 
 
 #: The comparison columns of docs/paper.md: metric -> (header, scale to the unit of the header, format).
@@ -146,8 +142,7 @@ def seeds_table(out_dir) -> str:
         raise ConfigError(str(out_dir), f"not a batch of experiments/compare_seeds.toml: cases named {odd[:3]}")
     for r in rows:
         groups.setdefault(_where(r["name"], r.get("faults")), []).append(r)
-    head = "| scenario | controller | " + " | ".join(h for h, _ in COLUMNS.values()) + " |"
-    lines = [head, "|" + "---|" * (len(COLUMNS) + 2)]
+    body = []
     order = {"paper": 0, "ISO C 20 m/s, nominal": 1}
     keys = sorted(dict.fromkeys([*planned, *groups]), key=lambda k: order.get(k[0].split(" (")[0], 2))  # stable
     for where, controller in keys:
@@ -160,8 +155,8 @@ def seeds_table(out_dir) -> str:
         for m, (_, scale) in COLUMNS.items():
             vals = [r[m] * scale for r in ok if r.get(m) is not None]
             cells.append(_spread(vals) if vals else "")
-        lines.append(f"| {where} | {controller} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+        body.append([where, controller, *cells])
+    return "\n".join(markdown.table(["scenario", "controller", *(h for h, _ in COLUMNS.values())], body))
 
 
 def paired_table(out_dir, metric: str = "ddzs_wk_rms_mps2") -> str:
@@ -175,10 +170,7 @@ def paired_table(out_dir, metric: str = "ddzs_wk_rms_mps2") -> str:
         if r.get("road.seed") is not None:
             where, controller = _where(r["name"], r.get("faults"))
             rows.append({**r, "_where": where, "_controller": controller})
-    lines = [
-        f"| scenario | controller | {metric} over passive's, same seed [95 % CI] (min-max) | below passive on |",
-        "|---|---|---|---|",
-    ]
+    body = []
     for where, controller in dict.fromkeys((r["_where"], r["_controller"]) for r in rows):
         if controller == "passive":
             continue
@@ -194,8 +186,9 @@ def paired_table(out_dir, metric: str = "ddzs_wk_rms_mps2") -> str:
             continue
         below = round(v.share * len(v.used))
         spread = f"{ratio_cell(v)} ({_g(v.min_ratio)}-{_g(v.max_ratio)})"
-        lines.append(f"| {where} | {controller} | {spread} | {below} of {len(v.used)} seeds |")
-    return "\n".join(lines)
+        body.append([where, controller, spread, f"{below} of {len(v.used)} seeds"])
+    head = ["scenario", "controller", f"{metric} over passive's, same seed [95 % CI] (min-max)", "below passive on"]
+    return "\n".join(markdown.table(head, body))
 
 
 def mismatch_table(out_dir) -> str:
@@ -215,8 +208,7 @@ def mismatch_table(out_dir) -> str:
     out = []
     for metric, title in (("ddzs_wk_rms_mps2", "Wk RMS (m/s^2)"), ("tire_load_dyn_ratio", "tire load ratio (1)")):
         out.append(f"{title} (over passive at the same m_s):\n")
-        out.append("| controller | " + " | ".join(f"m_s x{f:g}" for f in factors) + " |")
-        out.append("|" + "---|" * (len(factors) + 1))
+        body = []
         for label, d in by.items():
             cells = []
             for f in factors:
@@ -228,7 +220,8 @@ def mismatch_table(out_dir) -> str:
                 cell = _g(m) + (f" ({m / ref:.3f})" if ref and label != "passive" else "")
                 n_ok = sum(r["status"] == "ok" for r in group)
                 cells.append(cell if n_ok == len(group) else f"{cell}, {n_ok} of {len(group)}")
-            out.append(f"| {label} | " + " | ".join(cells) + " |")
+            body.append([label, *cells])
+        out += markdown.table(["controller", *(f"m_s x{f:g}" for f in factors)], body)
         out.append("")
     return "\n".join(out)
 
@@ -272,10 +265,8 @@ def vehicle_table() -> str:
     from tsfnn.vehicles import FullCar, HalfCar
 
     grid = np.geomspace(1.0, 100.0, 2001)[1:]
-    head = (
-        "| vehicle | H-infinity | order of K | closed-loop norm | max Re, nominal (1/s) | stable up to: fl x | all x |"
-    )
-    lines = [head, "|---|---|---|---|---|---|---|"]
+    head = ["vehicle", "H-infinity", "order of K", "closed-loop norm", "max Re, nominal (1/s)", "stable up to: fl x"]
+    body = []
     for cls in (HalfCar, FullCar):
         car = cls(VehicleConfig(type=cls.TYPE))
         cfg = controller_config_from_mapping({"type": "hinf"})
@@ -299,8 +290,8 @@ def vehicle_table() -> str:
                         break
                     last = f
                 cells.append("unstable at x1" if cells[0][0] == "+" else f"{last:.3g}")
-            lines.append(f"| {cls.TYPE} | {label} | {order} | {gamma} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+            body.append([cls.TYPE, label, order, gamma, *cells])
+    return "\n".join(markdown.table([*head, "all x"], body))
 
 
 def main(argv=None) -> int:

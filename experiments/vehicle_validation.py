@@ -19,6 +19,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from tsfnn import markdown  # noqa: E402
 from tsfnn.config import experiment_from_mapping  # noqa: E402
 from tsfnn.sim import simulate  # noqa: E402
 from tsfnn.vehicles import FullCar, HalfCar, exact_per_step, linearise_fd, trajectory_state  # noqa: E402
@@ -48,7 +49,6 @@ def scenario(kind: str, scale: float, duration: float = 1.2, controller: str = "
 
 
 def main() -> int:
-    print("| | half car | full car |\n|---|---|---|")
     rows: dict[str, list[str]] = {}
     for kind, (cls, n_state, _) in KINDS.items():
         for scale, name in ((1.0, "3 cm scenario: max error / peak"), (1 / 30, "1 mm amplitudes: max error (m)")):
@@ -78,8 +78,7 @@ def main() -> int:
         hz = sorted(abs(z.imag) / (2 * math.pi) for z in np.linalg.eigvals(A) if z.imag > 0)
         rows.setdefault("modes (Hz): body", []).append(", ".join(f"{f:.2f}" for f in hz if f < 5))
         rows.setdefault("modes (Hz): wheel hop", []).append(", ".join(f"{f:.2f}" for f in hz if f >= 5))
-    for name, values in rows.items():
-        print(f"| {name} | " + " | ".join(values) + " |")
+    print("\n".join(markdown.table(["", "half car", "full car"], [[name, *values] for name, values in rows.items()])))
     return 0
 
 
