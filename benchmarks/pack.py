@@ -1,0 +1,65 @@
+"""What a pack saves: the cost of one physics step per car, K quarter cars in one model against one car alone.
+
+    python benchmarks/pack.py [--cases 1 4 16 64] [--steps 4000] [--repeats 3]
+
+For each K: K paper quarter cars (models/quarter_car.xml, Table 1) packed by ``tsfnn.pack.pack_models``, stepped
+``--steps`` times with each car's road joint written before each step (one numpy write for all K), against the same
+number of steps of one car alone (its road written the same way) measured in the same round, best of
+``--repeats``. Prints us a step per car and the ratio to the single car (below 1: the pack is cheaper per car).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from tsfnn.config import PlantConfig, SimConfig  # noqa: E402
+from tsfnn.pack import pack_models  # noqa: E402
+from tsfnn.plant import MODEL_PATH, QuarterCar  # noqa: E402
+
+
+def _loop_s(model, road_q: np.ndarray, road_v: np.ndarray, z: np.ndarray) -> float:
+    data = mujoco.MjData(model)
+    t0 = time.perf_counter()
+    for zk in z:
+        data.qpos[road_q] = zk
+        data.qvel[road_v] = 0.0
+        mujoco.mj_step(model, data)
+    return time.perf_counter() - t0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", type=int, nargs="+", default=[1, 4, 16, 64])
+    ap.add_argument("--steps", type=int, default=4000)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args(argv)
+    z = 0.01 * np.sin(np.arange(args.steps) * 0.01)  # m, a road under every car
+    car = QuarterCar(PlantConfig(), SimConfig())
+    one_q, one_v = np.array([car.qpos_adr["road"]]), np.array([car.dof_adr["road"]])
+    print(f"load average {os.getloadavg()[0]:.2f}; {args.steps} RK4 steps of 0.5 ms, best of {args.repeats}")
+    print(f"{'cars':>5} {'us a step (pack)':>17} {'us a step per car':>18} {'one car alone':>14} {'ratio':>6}")
+    for k in args.cases:
+        pack = pack_models(MODEL_PATH, [QuarterCar(PlantConfig(), SimConfig()).model for _ in range(k)])
+        q = np.array([pack.qpos[i]["road_z"] for i in range(k)])
+        v = np.array([pack.dof[i]["road_z"] for i in range(k)])
+        packed, alone = [], []
+        for _ in range(args.repeats):
+            packed.append(_loop_s(pack.model, q, v, z))
+            alone.append(_loop_s(car.model, one_q, one_v, z))
+        p_us, a_us = min(packed) / args.steps * 1e6, min(alone) / args.steps * 1e6
+        print(f"{k:>5} {p_us:>17.2f} {p_us / k:>18.2f} {a_us:>14.2f} {p_us / k / a_us:>6.2f}")
+    print(f"load average {os.getloadavg()[0]:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
