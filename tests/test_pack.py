@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from tsfnn.config import PlantConfig, SimConfig, SuspensionConfig, TireConfig
-from tsfnn.pack import pack_models, prefix
+from tsfnn.pack import pack_models
 from tsfnn.plant import MODEL_PATH, QuarterCar
 from tsfnn.road import make_road, road_config_from_mapping
 
@@ -57,16 +57,14 @@ def test_each_case_of_a_pack_is_its_run_alone_bit_for_bit():
         alone.append(states)
     for car in cars:  # the pack starts from the nominal springs, as the runs did
         car.set_coefficients(K_a=car.config.K_a, K_t=car.config.K_t)
-    from tsfnn.pack import _copy_elements
-
     for k, car in enumerate(cars):
-        _copy_elements(car.model, pack.model, prefix(k))
+        pack.write(k, car.model)
     packed = np.empty((4, n, 4))
     for i in range(n):
         for k, car in enumerate(cars):
             if faults.get(k) == i:
                 car.set_coefficients(K_a=50 * car.config.K_a, K_t=50 * car.config.K_t)
-                _copy_elements(car.model, pack.model, prefix(k))
+                pack.write(k, car.model)
             q, v = pack.qpos[k], pack.dof[k]
             data.qpos[q["road_z"]], data.qvel[v["road_z"]] = z_r[i], dz_r[i]
             data.ctrl[pack.ctrl[k]["active_force"]] = -gains[k] * data.qvel[v["chassis_z"]]

@@ -60,6 +60,10 @@ class Pack:
     def __len__(self) -> int:
         return len(self.qpos)
 
+    def write(self, case: int, model: mujoco.MjModel) -> None:
+        """Write ``model``'s numbers (a case's plant changed at run time: a fault) into case ``case``'s elements."""
+        _copy_elements(model, self.model, prefix(case))
+
 
 def _names(model: mujoco.MjModel, obj, count: int) -> list[str]:
     return [mujoco.mj_id2name(model, obj, i) or "" for i in range(count)]

@@ -16,7 +16,7 @@ from typing import Any
 from ..config import ConfigError, dumps_toml, read_toml
 from ..folder_lock import folder_lock
 from ..interrupts import signals_as_interrupts
-from ..io import atomic_path, atomic_write_text, json_safe
+from ..io import atomic_path, atomic_write_text, json_safe, read_json
 from ..progress import Progress
 from ..provenance import provenance
 from .engine_local import _run_local
@@ -295,8 +295,8 @@ def _check_modules_unchanged(sweep: Sweep, cases_dir: Path, finished: dict[str, 
     by_id = {c.case_id: c for c in sweep.cases}
     for case_id in finished:
         try:
-            prov = json.loads((cases_dir / f"{case_id}.json").read_text()).get("provenance") or {}
-        except (OSError, json.JSONDecodeError):
+            prov = read_json(cases_dir / f"{case_id}.json").get("provenance") or {}
+        except (ConfigError, AttributeError):  # unreadable or not a case file: nothing to compare
             continue
         then, module = prov.get("controller_sha256"), prov.get("controller_module")
         if then is None or module is None:
