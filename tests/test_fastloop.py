@@ -35,14 +35,15 @@ pytestmark = pytest.mark.skipif(
 
 @pytest.fixture
 def spy(monkeypatch):
-    """Counts the runs that went through the compiled loop."""
+    """The controller types of the runs that went through the compiled loop (the runs of the test's own controller:
+    a divergence's hint may run the passive car too, compiled as well)."""
     calls = []
     real = sim_mod._CompiledChunks.for_simulation.__func__
 
     def counted(cls, sim):
         impl = real(cls, sim)
-        if impl is not None:
-            calls.append(1)
+        if impl is not None and sim.ran.controller.TYPE != "passive":
+            calls.append(sim.ran.controller.TYPE)
         return impl
 
     monkeypatch.setattr(sim_mod._CompiledChunks, "for_simulation", classmethod(counted))
@@ -188,10 +189,9 @@ def test_nan_command_stops_both_loops(monkeypatch, spy):
         },
         {"controller": {"type": "tsfnn", "membership": "triangular"}},
         {"controller": {"type": "tsfnn", "rules": "diagonal"}},
-        {"controller": {"type": "passive"}},
         {"controller": {"type": "tsfnn"}, "actuator": {"time_constant": 0.005}},
     ],
-    ids=["reference", "triangular", "diagonal", "passive", "non-ideal-actuator"],
+    ids=["reference", "triangular", "diagonal", "non-ideal-actuator"],
 )
 def test_other_paths_keep_the_python_loop(monkeypatch, spy, sections):
     cfg = _cfg(**sections)

@@ -16,7 +16,7 @@ from tsfnn.sim import Simulation  # noqa: E402
 pytestmark = pytest.mark.skipif(bool(_numba.loop_unavailable()), reason="no compiled loop here")
 
 #: a skyhook as a kernel: gain (1,) in N s/m, no signals
-Sky = namedtuple("Sky", "gain sig")
+Sky = namedtuple("OutsideSky", "gain sig")
 
 
 @numba.njit(nogil=True)
@@ -76,8 +76,8 @@ def test_an_outside_kind_never_enters_the_loops_disk_cache():
     Simulation(cfg, controller=SkyKernel(2500.0, True)).run()
     assert _numba.closed_loop(SkyKernel(1.0, True).kern) is _numba._closed_loop_per_process
     index = _numba._closed_loop._cache._cache_file._load_index()  # loads: no type from this module in it
-    assert all("Sky" not in repr(key) for key in index)
-    assert any("Sky" in repr(sig) for sig in _numba._closed_loop_per_process.signatures)  # it ran, named so
+    assert all("OutsideSky" not in repr(key) for key in index)
+    assert any("OutsideSky" in repr(sig) for sig in _numba._closed_loop_per_process.signatures)  # it ran, named so
     code = (
         "from tsfnn.config import load_experiment; from tsfnn.sim import Simulation\n"
         "s = Simulation(load_experiment('experiments/paper.toml', ['sim.duration=0.01']))\n"

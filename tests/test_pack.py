@@ -88,3 +88,262 @@ def test_a_pack_holds_one_structure_and_one_time_step():
         pack_models(MODEL_PATH, [ideal, contact])
     with pytest.raises(ValueError, match=r"case 1: opt.timestep differs"):
         pack_models(MODEL_PATH, [QuarterCar(PlantConfig()).model, QuarterCar(PlantConfig(), SimConfig(dt=0.001)).model])
+
+
+# --------------------------------------------------------------------------------------------- stepping packs
+
+from tsfnn.api import load_experiment  # noqa: E402
+from tsfnn.metrics import compute_metrics  # noqa: E402
+from tsfnn.pack import SimulationPack, pack_key, simulate_pack  # noqa: E402
+from tsfnn.sim import PackReset, Simulation, simulate  # noqa: E402
+
+needs_numba = pytest.mark.skipif(not __import__("tsfnn.numba_switch").numba_switch.NUMBA.enabled, reason="numba off")
+
+
+def _same_run(a, b, what: str) -> None:
+    assert list(a.columns) == list(b.columns), what
+    for c in a.columns:
+        np.testing.assert_array_equal(np.asarray(a.columns[c]), np.asarray(b.columns[c]), err_msg=f"{what}: {c}")
+    assert list(a.signals) == list(b.signals), what
+    for c in a.signals:
+        np.testing.assert_array_equal(a.signals[c], b.signals[c], err_msg=f"{what}: signal {c}")
+    assert (a.divergence is None) == (b.divergence is None), what
+    if a.divergence is not None:
+        assert a.divergence.message() == b.divergence.message(), what
+    else:
+        assert compute_metrics(a, a.config) == compute_metrics(b, b.config), what
+
+
+def _cases(path: str, variants: list[list[str]], common: list[str]):
+    return [load_experiment(path, common + v) for v in variants]
+
+
+PAPER_VARIANTS = [  # faults at other times, another seed and road, another plant: each case its own
+    ["faults.0.time=0.8"],
+    ["faults.0.time=1.35", "plant.m_s=320"],
+    ["road.type=iso8608", "road.road_class=C", "road.seed=7", "road.speed=20", "faults.0.time=1.0"],
+    ["faults.0.K_a_factor=20", "faults.0.time=0.3", "plant.K_a=15000"],
+]
+
+
+@needs_numba
+@pytest.mark.parametrize("controller", ["passive", "skyhook", "lqr", "constant", "tsfnn", "hinf"])
+def test_every_case_of_a_pack_is_its_run_alone_bit_for_bit(controller):
+    configs = _cases("experiments/paper.toml", PAPER_VARIANTS, ["sim.duration=1.5", f"controller.type={controller}"])
+    assert len({pack_key(c) for c in configs}) == 1
+    sims = [Simulation(c) for c in configs]
+    pack = SimulationPack(sims)  # they do share one model (else ValueError)
+    pack.run()
+    packed = [s.trajectory() for s in sims]
+    for i, (config, traj) in enumerate(zip(configs, packed)):
+        _same_run(simulate(config), traj, f"{controller} case {i}")
+
+
+@needs_numba
+@pytest.mark.parametrize("vehicle", ["half_car", "full_car"])
+def test_the_half_and_full_cars_pack_bit_for_bit(vehicle):
+    variants = [["faults.0.time=0.5"], ["faults.0.time=0.9", "faults.0.corner=rl"], ["vehicle.m_s=1500"]]
+    if vehicle == "half_car":
+        variants[1] = ["faults.0.time=0.9", "faults.0.corner=r"]
+    for controller in ("tsfnn", "skyhook"):
+        configs = _cases(f"experiments/{vehicle}.toml", variants, ["sim.duration=1.2", f"controller.type={controller}"])
+        sims = [Simulation(c) for c in configs]
+        SimulationPack(sims).run()
+        for i, (config, s) in enumerate(zip(configs, sims)):
+            _same_run(simulate(config), s.trajectory(), f"{vehicle} {controller} case {i}")
+
+
+class _NaNAt:
+    """A controller whose compiled kernel (the Gymnasium environment's held force) turns NaN at a chosen row."""
+
+    def __init__(self, force: float):
+        from tsfnn.envs.held_kernel import held_kernel
+
+        self.force = np.array([force])
+        self.kern = held_kernel(self.force)
+
+    def compute(self, t, x, u_prev):
+        return float(self.force[0])
+
+    def compiled_kernel(self):
+        return self.kern
+
+
+@needs_numba
+def test_a_diverging_case_and_a_nan_command_stop_alone_and_change_no_other_row():
+    common = ["sim.duration=1.5", "controller.type=tsfnn"]
+    configs = _cases("experiments/paper.toml", [[], ["sim.divergence_limit=0.02"], ["faults.0.time=0.7"]], common)
+    sims = [Simulation(c) for c in configs]
+    nan_config = load_experiment("experiments/paper.toml", ["sim.duration=1.5", "controller.type=passive"])
+    # the NaN case: a held force (its own kernel kind) cannot share the T-S FNN's loop ...
+    with pytest.raises(ValueError, match="kernels differ"):
+        SimulationPack(sims + [Simulation(nan_config, controller=_NaNAt(float("nan")))])
+    pack = SimulationPack(sims)
+    pack.run()
+    alone = [simulate(c) for c in configs]
+    assert alone[1].divergence is not None and alone[0].divergence is None
+    for i, (a, s) in enumerate(zip(alone, sims)):
+        _same_run(a, s.trajectory(), f"case {i}")
+    # ... so NaN commands are held forces too: one NaN from row 1200 on, among finite ones
+    held = [_NaNAt(0.0) for _ in range(3)]
+    sims = [Simulation(nan_config, controller=h) for h in held]
+    pack = SimulationPack(sims)
+    pack.run_chunk(1200)
+    held[1].force[0] = float("nan")
+    held[2].force[0] = 100.0
+    pack.run()
+    assert sims[1].divergence is not None and "NaN" in sims[1].divergence.message() and sims[1].k == 1200
+    assert sims[0].divergence is None and sims[0].k == sims[0].n_rows
+    one = Simulation(nan_config, controller=(h := _NaNAt(0.0)))
+    one.run_chunk(0, 1200)
+    h.force[0] = 100.0
+    one.run()
+    _same_run(one.trajectory(), sims[2].trajectory(), "the case beside the NaN")
+
+
+@needs_numba
+def test_simulate_pack_runs_each_case_alone_after_mujoco_reset_the_pack(monkeypatch):
+    configs = _cases("experiments/paper.toml", [["faults.0.time=0.5"], []], ["sim.duration=1.0"])
+    calls = []
+
+    def reset(self, k1):
+        calls.append(k1)
+        raise PackReset("MuJoCo's instability warning at t = 0.1 s")
+
+    monkeypatch.setattr(SimulationPack, "run_chunk", reset)
+    trajs = simulate_pack(configs)
+    assert calls, "the pack was tried"
+    for c, traj in zip(configs, trajs):
+        _same_run(simulate(c), traj, "alone after the reset")
+
+
+@needs_numba
+def test_what_cannot_share_a_pack_is_refused_by_name():
+    a = load_experiment("experiments/paper.toml", ["sim.duration=1.0"])
+    longer = load_experiment("experiments/paper.toml", ["sim.duration=1.5"])
+    with pytest.raises(ValueError, match="case 1: its n_rows differs"):
+        SimulationPack([Simulation(a), Simulation(longer)])
+    lag = load_experiment("experiments/paper.toml", ["sim.duration=1.0", "actuator.time_constant=0.01"])
+    assert pack_key(lag) is None  # the non-ideal plant runs alone
+    with pytest.raises(ValueError, match="case 1: its run is not in the compiled loop"):
+        SimulationPack([Simulation(a), Simulation(lag)])
+    half = load_experiment("experiments/half_car.toml", ["sim.duration=1.0", "controller.type=tsfnn"])
+    assert pack_key(half) != pack_key(a)
+
+
+# --------------------------------------------------------------------------------------------- packs in batches
+
+import pyarrow.parquet as pq  # noqa: E402
+
+from tsfnn.batch import load_sweep, run_batch  # noqa: E402
+from tsfnn.batch.engine_local import packed_tasks  # noqa: E402
+
+#: An import-path controller with a compiled kernel of tsfnn's own kind (so its cases share packs): skyhook's law,
+#: each run logged at reset (tag pid); ``how`` misbehaves when the run is closed, after its pack was stepped.
+PACKED = """
+import ctypes, os, time
+from dataclasses import dataclass
+from tsfnn.controllers import law_kernels
+
+class Packed:
+    @dataclass(frozen=True)
+    class Config:
+        how: str = "none"
+        tag: str = "a"
+        c_sky: float = 2000.0
+        folder: str = "."
+
+    def __init__(self, params, plant, control_period):
+        self.p = params
+        self.kern = law_kernels.skyhook(params.c_sky)
+
+    def reset(self):
+        with open(os.path.join(self.p.folder, "runs.log"), "a") as f:
+            f.write(f"{self.p.tag} {os.getpid()}\\n")
+
+    def compute(self, t, x, u_prev):
+        return -self.p.c_sky * float(x[1])
+
+    def compiled_kernel(self):
+        return self.kern
+
+    def close(self):
+        if self.p.how == "exit":
+            os._exit(7)
+        if self.p.how == "segv":
+            ctypes.string_at(0)
+        if self.p.how == "hang":
+            while True:
+                time.sleep(0.05)
+"""
+
+
+def _packed_sweep(tmp_path, cases, extra: str = ""):
+    (tmp_path / "packed.py").write_text(PACKED)
+    (tmp_path / "base.toml").write_text(
+        f'[sim]\nduration = 0.4\ninitial_state = [0.02, 0.02, 0.02, 0.02]\n[[faults]]\ntime = 0.2\nK_a_factor = 50.0\n'
+        f'[controller]\ntype = "packed:Packed"\nfolder = "{tmp_path}"\n'
+    )
+    body = 'base = "base.toml"\n' + extra + "\n"
+    for tag, how, more in cases:
+        body += f'[[cases]]\nname = "{tag}"\n"controller.tag" = "{tag}"\n"controller.how" = "{how}"\n{more}'
+    (tmp_path / "sweep.toml").write_text(body)
+    return load_sweep(tmp_path / "sweep.toml")
+
+
+def _runs_of(tmp_path):
+    counts = {}
+    for line in (tmp_path / "runs.log").read_text().splitlines():
+        counts[line.split()[0]] = counts.get(line.split()[0], 0) + 1
+    return counts
+
+
+def _rows_of(out):
+    return {r["name"]: r for r in pq.read_table(out / "results.parquet").to_pylist()}
+
+
+@needs_numba
+def test_a_batch_in_packs_gives_every_case_the_row_it_has_alone(tmp_path):
+    cases = [(f"c{i}", "none", f'"controller.c_sky" = {1000.0 * i}\n"faults.0.time" = {0.1 + 0.05 * i}\n')
+             for i in range(5)]  # fmt: skip
+    cases.append(("diverges", "none", '"sim.divergence_limit" = 0.021\n'))
+    sweep = _packed_sweep(tmp_path, cases)
+    assert [len(t) for t in packed_tasks(sweep.cases, 4)] == [4, 2]
+    packed, alone = tmp_path / "packed", tmp_path / "alone"
+    run_batch(sweep, packed, workers=1, pack=4, progress=False)
+    run_batch(sweep, alone, workers=1, pack=1, progress=False)
+    a, b = _rows_of(packed), _rows_of(alone)
+    assert a["diverges"]["status"] == "diverged" and a["c4"]["status"] == "ok"
+    for name in a:
+        ra = {k: v for k, v in a[name].items() if k != "wall_s"}
+        rb = {k: v for k, v in b[name].items() if k != "wall_s"}
+        assert ra == rb, name
+    assert _runs_of(tmp_path) == {t: 2 for t, _, _ in cases}  # once packed, once alone
+
+
+@needs_numba
+@pytest.mark.parametrize("how", ["exit", "segv"])
+def test_a_pack_whose_process_dies_runs_its_cases_alone_and_charges_only_the_culprit(tmp_path, how):
+    cases = [("good1", "none", ""), ("bad", how, ""), ("good2", "none", ""), ("good3", "none", "")]
+    sweep = _packed_sweep(tmp_path, cases)
+    out = tmp_path / "out"
+    result = run_batch(sweep, out, workers=1, pack=4, progress=False)
+    rows = _rows_of(out)
+    for tag in ("good1", "good2", "good3"):
+        assert rows[tag]["status"] == "ok", rows[tag]["error"]
+    assert rows["bad"]["status"] == "error" and "died 3 times" in rows["bad"]["error"]
+    # the pack once (every case), then each alone: the innocents once more, the culprit its three attempts
+    assert _runs_of(tmp_path) == {"good1": 2, "good2": 2, "good3": 2, "bad": 4}
+    assert (result.total, result.done, result.failed) == (4, 4, 1)
+
+
+@needs_numba
+def test_a_pack_past_its_time_runs_its_cases_alone_and_only_the_culprit_times_out(tmp_path):
+    cases = [("good1", "none", ""), ("stuck", "hang", ""), ("good2", "none", "")]
+    sweep = _packed_sweep(tmp_path, cases, extra="case_timeout_s = 2.0")
+    out = tmp_path / "out"
+    run_batch(sweep, out, workers=1, pack=4, progress=False)
+    rows = _rows_of(out)
+    assert rows["good1"]["status"] == rows["good2"]["status"] == "ok"
+    assert rows["stuck"]["status"] == "error" and rows["stuck"]["error"].startswith("timed out")
+    assert _runs_of(tmp_path) == {"good1": 2, "good2": 2, "stuck": 2}

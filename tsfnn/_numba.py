@@ -11,6 +11,7 @@ A kernel is a namedtuple of arrays that a controller binds to its ``compute`` an
 
 - ``tsfnn.controllers.fuzzy_neural.kernel``: the T-S FNN's rule grid;
 - ``tsfnn.controllers.linear_kernel``: a discrete linear state-space law on measurements of the state (``hinf``);
+- ``tsfnn.controllers.law_kernels``: the closed-form laws (``passive``, ``skyhook``, ``constant``, ``lqr``);
 - ``tsfnn.envs.held_kernel``: a force written from outside between chunks (the Gymnasium environment's action).
 
 :class:`Corners` (one kernel of one kind per corner of a half or full car, ``tsfnn.controllers.base.PerCorner``) is
@@ -105,7 +106,12 @@ class _Kind:
 _KINDS: dict[type, _Kind] = {}
 
 #: The files of the built-in kinds, relative to the package: the loop's disk cache is keyed on them too.
-_KIND_FILES = ("controllers/fuzzy_neural/kernel.py", "controllers/linear_kernel.py", "envs/held_kernel.py")
+_KIND_FILES = (
+    "controllers/fuzzy_neural/kernel.py",
+    "controllers/linear_kernel.py",
+    "controllers/law_kernels.py",
+    "envs/held_kernel.py",
+)
 
 
 def register_kernel(kind: type, step, warm=None) -> None:
@@ -183,96 +189,145 @@ def _commands(kern, t, x, u_prev, u_cmd):
 
 # --------------------------------------------------------------------------------------------- the loop
 
-#: Return codes of :func:`closed_loop` (why it stopped before k1).
+#: Return codes of :func:`closed_loop` (why a case, or the pack, stopped before k1).
 DONE, STATE_LIMIT, NAN_COMMAND, BAD_QACC = 0, 1, 2, 3
 
-#: MuJoCo's side of the loop: the struct addresses, live views of its arrays, and the plant's indices: state entry
-#: x[pos_x[j]] = qpos[pos_i[j]] and x[vel_x[j]] = qvel[vel_i[j]]; the road joints ir (qpos), irv (qvel), one per
-#: wheel; acc the sensordata addresses of the accelerations logged. The actuators are ctrl[0 .. n_act - 1].
+#: MuJoCo's side of the loop for one case: the struct addresses and live views of its arrays (shared by the cases of
+#: a pack), and the case's indices: state entry x[pos_x[j]] = qpos[pos_i[j]] and x[vel_x[j]] = qvel[vel_i[j]]; the
+#: road joints ir (qpos), irv (qvel), one per wheel; act the actuators (ctrl), one per input; acc the sensordata
+#: addresses of the accelerations logged. qpos0 is the model's reference position (the static equilibrium), where a
+#: stopped case of a pack is held.
 MjView = namedtuple(
     "MjView",
-    "model_address data_address qpos qvel ctrl sensordata warning_number i_badqacc pos_i pos_x vel_i vel_x ir irv acc",
+    "model_address data_address qpos qvel ctrl sensordata qpos0 warning_number i_badqacc "
+    "pos_i pos_x vel_i vel_x ir irv act acc",
 )
-#: The run's time base, road (n, n_wheels) and logs (rows of the trajectory: x_log (n, n_x), acc_log (n, n_acc),
+#: A case's time base, road (n, n_wheels) and logs (rows of the trajectory: x_log (n, n_x), acc_log (n, n_acc),
 #: u_cmd_log and u_log (n, n_act), sig_log (n, n_sig)) and the loop's constants.
 Logs = namedtuple("Logs", "t z_r dz_r x_log acc_log u_cmd_log u_log sig_log every u_max lim")
 
 _mj_step = numba.types.ExternalFunction("mj_step", numba.types.void(numba.types.uint64, numba.types.uint64))
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _hold(mj):
+    """A stopped case of a pack: its bodies at the static equilibrium, at rest, its forces 0, every row (its trees are
+    its own: the other cases' rows do not change)."""
+    for j in range(mj.pos_i.size):
+        mj.qpos[mj.pos_i[j]] = mj.qpos0[mj.pos_i[j]]
+    for j in range(mj.vel_i.size):
+        mj.qvel[mj.vel_i[j]] = 0.0
+    for j in range(mj.ir.size):
+        mj.qpos[mj.ir[j]] = mj.qpos0[mj.ir[j]]
+        mj.qvel[mj.irv[j]] = 0.0
+    for i in range(mj.act.size):
+        mj.ctrl[mj.act[i]] = 0.0
+
+
 @numba.njit(cache=True)
-def _closed_loop(mj, kern, logs, k0, k1, x, state):
-    """Rows k0 .. k1 - 1; ``state`` = (u_prev, u, u_cmd) per actuator (n_act each), carried between calls, then the
-    plant's state x at the row reached (n_x, what ``plant.state()`` reads after the call); ``x`` (n_x,) the
-    controller's x at the last control row; returns (first row not done, code)."""
-    qpos, qvel, ctrl, sensordata = mj.qpos, mj.qvel, mj.ctrl, mj.sensordata
-    pos_i, pos_x, vel_i, vel_x, ir, irv, acc = mj.pos_i, mj.pos_x, mj.vel_i, mj.vel_x, mj.ir, mj.irv, mj.acc
-    t, z_r, dz_r, x_log, acc_log = logs.t, logs.z_r, logs.dz_r, logs.x_log, logs.acc_log
-    u_cmd_log, u_log, sig_log = logs.u_cmd_log, logs.u_log, logs.sig_log
-    every, u_max, lim = logs.every, logs.u_max, logs.lim
-    sig = kern.sig
-    n = t.size
-    n_sig, n_x = sig.size, x.size
-    n_act = (state.size - n_x) // 3
-    nlim = -lim
-    u_prev, u, u_cmd, x_reached = (
-        state[:n_act],
-        state[n_act : 2 * n_act],
-        state[2 * n_act : 3 * n_act],
-        state[3 * n_act :],
-    )
-    xk = np.empty(n_x)  # the state at row k
+def _closed_loop(mjs, kerns, logss, k0, k1, xs, states, stops):
+    """Rows k0 .. k1 - 1 of the cases of one MuJoCo model (a pack; a run is the pack of one), one ``mj_step`` a row.
+
+    Per case c (``mjs[c]``, ``kerns[c]``, ``logss[c]``): ``states[c]`` = (u_prev, u, u_cmd) per actuator (n_act
+    each), carried between calls, then the plant's state x at the row reached (what ``plant.state()`` reads);
+    ``xs[c]`` the controller's x at the last control row; ``stops[c]`` = (code, row): (DONE, 0) while it runs, else
+    why and at which row it stopped, after which it is held at rest (:func:`_hold`) and no longer logged. Returns
+    (first row not done, code): DONE, or BAD_QACC when MuJoCo's instability warning is seen on a control row (MuJoCo
+    has then reset the whole model: every case of the pack stops there).
+    """
+    n_cases = len(mjs)
+    mj0 = mjs[0]
+    xk = np.empty(xs.shape[1])  # a case's state at row k
     code = DONE
     k = k0
     while k < k1:
-        for j in range(ir.size):
-            qpos[ir[j]] = z_r[k, j]
-            qvel[irv[j]] = dz_r[k, j]
-        for j in range(pos_i.size):
-            xk[pos_x[j]] = qpos[pos_i[j]]
-        for j in range(vel_i.size):
-            xk[vel_x[j]] = qvel[vel_i[j]]
-        inside = True
-        for j in range(n_x):
-            inside = inside and nlim <= xk[j] <= lim
-        if not inside:
-            code = STATE_LIMIT
-            break
-        if k % every == 0:
+        running = 0
+        control = False
+        for c in range(n_cases):
+            mj, logs = mjs[c], logss[c]
+            if stops[c, 0] != DONE:
+                _hold(mj)
+                continue
+            qpos, qvel, ctrl = mj.qpos, mj.qvel, mj.ctrl
+            pos_i, pos_x, vel_i, vel_x, ir, irv, act = mj.pos_i, mj.pos_x, mj.vel_i, mj.vel_x, mj.ir, mj.irv, mj.act
+            x, state = xs[c], states[c]
+            n_x, n_act = x.size, act.size
+            u_prev, u, u_cmd, x_reached = (
+                state[:n_act],
+                state[n_act : 2 * n_act],
+                state[2 * n_act : 3 * n_act],
+                state[3 * n_act :],
+            )
+            for j in range(ir.size):
+                qpos[ir[j]] = logs.z_r[k, j]
+                qvel[irv[j]] = logs.dz_r[k, j]
+            for j in range(pos_i.size):
+                xk[pos_x[j]] = qpos[pos_i[j]]
+            for j in range(vel_i.size):
+                xk[vel_x[j]] = qvel[vel_i[j]]
+            lim = logs.lim
+            nlim = -lim
+            inside = True
             for j in range(n_x):
-                x[j] = xk[j]
-            commands(kern, t[k], x, u_prev, u_cmd)
-            nan = False
-            for i in range(n_act):
-                c = u_cmd[i]
-                u[i] = u_max if c > u_max else (-u_max if c < -u_max else c)
-                nan = nan or u[i] != u[i]
-            if nan:
-                code = NAN_COMMAND
-                break
-            for i in range(n_act):
-                ctrl[i] = u[i]
-                u_prev[i] = u[i]
-            end = min(k + every, n)
-            for r in range(k, end):
+                inside = inside and nlim <= xk[j] <= lim
+            stop = DONE if inside else STATE_LIMIT
+            every = logs.every
+            if stop == DONE and k % every == 0:
+                control = True
+                for j in range(n_x):
+                    x[j] = xk[j]
+                commands(kerns[c], logs.t[k], x, u_prev, u_cmd)
+                u_max = logs.u_max
+                nan = False
                 for i in range(n_act):
-                    u_cmd_log[r, i] = u_cmd[i]
-                    u_log[r, i] = u[i]
-                for j in range(n_sig):
-                    sig_log[r, j] = sig[j]
-            if mj.warning_number[mj.i_badqacc] != 0:
-                code = BAD_QACC
-                break
-        _mj_step(mj.model_address, mj.data_address)
-        for j in range(n_x):
-            x_log[k, j] = xk[j]
-        for j in range(acc.size):
-            acc_log[k, j] = sensordata[acc[j]]
+                    v = u_cmd[i]
+                    u[i] = u_max if v > u_max else (-u_max if v < -u_max else v)
+                    nan = nan or u[i] != u[i]
+                if nan:
+                    stop = NAN_COMMAND
+                else:
+                    for i in range(n_act):
+                        ctrl[act[i]] = u[i]
+                        u_prev[i] = u[i]
+                    sig, sig_log, u_cmd_log, u_log = kerns[c].sig, logs.sig_log, logs.u_cmd_log, logs.u_log
+                    for r in range(k, min(k + every, logs.t.size)):
+                        for i in range(n_act):
+                            u_cmd_log[r, i] = u_cmd[i]
+                            u_log[r, i] = u[i]
+                        for j in range(sig.size):
+                            sig_log[r, j] = sig[j]
+            if stop != DONE:
+                stops[c, 0] = stop
+                stops[c, 1] = k
+                for j in range(n_x):
+                    x_reached[j] = xk[j]
+                if n_cases > 1:  # a run alone stops here; its plant keeps the state it stopped at
+                    _hold(mj)
+                continue
+            x_log = logs.x_log
+            for j in range(n_x):
+                x_log[k, j] = xk[j]
+            running += 1
+        if running == 0:
+            break
+        if control and mj0.warning_number[mj0.i_badqacc] != 0:
+            code = BAD_QACC
+            break
+        _mj_step(mj0.model_address, mj0.data_address)
+        for c in range(n_cases):
+            if stops[c, 0] == DONE:
+                mj, acc_log = mjs[c], logss[c].acc_log
+                for j in range(mj.acc.size):
+                    acc_log[k, j] = mj.sensordata[mj.acc[j]]
         k += 1
-    for j in range(pos_i.size):
-        x_reached[pos_x[j]] = qpos[pos_i[j]]
-    for j in range(vel_i.size):
-        x_reached[vel_x[j]] = qvel[vel_i[j]]
+    for c in range(n_cases):
+        if stops[c, 0] == DONE:
+            mj, state = mjs[c], states[c]
+            x_reached = state[3 * mj.act.size :]
+            for j in range(mj.pos_i.size):
+                x_reached[mj.pos_x[j]] = mj.qpos[mj.pos_i[j]]
+            for j in range(mj.vel_i.size):
+                x_reached[mj.vel_x[j]] = mj.qvel[mj.vel_i[j]]
     return k, code
 
 
@@ -345,10 +400,10 @@ def loop_unavailable() -> str:
     return _BINDING.reason
 
 
-def mj_view(model, data, state_adr, road_adr, acc) -> MjView:
-    """The :class:`MjView` of a MuJoCo model and data with a plant's addresses (the vehicle interface of
-    ``tsfnn.plant.QuarterCar``): ``state_adr`` into qpos ++ qvel, ``road_adr`` (qpos, qvel) an index or a slice
-    each, ``acc`` a sensordata address or a list of them."""
+def mj_view(model, data, state_adr, road_adr, acc, act) -> MjView:
+    """The :class:`MjView` of a MuJoCo model and data with a case's addresses (the vehicle interface of
+    ``tsfnn.plant.QuarterCar``): ``state_adr`` into qpos ++ qvel, ``road_adr`` (qpos, qvel) an index, a slice or a
+    sequence each, ``acc`` a sensordata address or a sequence of them, ``act`` the actuator indices (one per input)."""
     import mujoco
 
     sa = np.asarray(state_adr, dtype=np.int64)
@@ -361,6 +416,7 @@ def mj_view(model, data, state_adr, road_adr, acc) -> MjView:
         data.qvel,
         data.ctrl,
         data.sensordata,
+        model.qpos0,
         data.warning.number,
         int(mujoco.mjtWarning.mjWARN_BADQACC),
         sa[pos_x],
@@ -369,6 +425,7 @@ def mj_view(model, data, state_adr, road_adr, acc) -> MjView:
         vel_x,
         joints(road_adr[0], model.nq),
         joints(road_adr[1], model.nv),
+        np.atleast_1d(np.asarray(act, dtype=np.int64)),
         np.atleast_1d(np.asarray(acc, dtype=np.int64)),
     )
 

@@ -1,7 +1,7 @@
 """``tsfnn``: the command line.
 
     tsfnn run EXPERIMENT.toml --out DIR [--set section.key=value ...] [--overwrite] [--no-record] [--no-figures]
-    tsfnn batch SWEEP.toml --out DIR [--engine local|ray] [--workers N] [--address ADDR] [--resume]
+    tsfnn batch SWEEP.toml --out DIR [--engine local|ray] [--workers N] [--pack K] [--address ADDR] [--resume]
                 [--accept-changed-module] [--keep trajectories|recordings] [--case-timeout SECONDS]
     tsfnn report DIR [--max-rate HZ]
     tsfnn check CLAIMS.toml --out DIR [--from BATCH_DIR [--run-missing]] [--engine local|ray] [--workers N]
@@ -105,6 +105,13 @@ def _parser() -> argparse.ArgumentParser:
         metavar="SECONDS",
         help="wall-time limit of each case's simulation (overrides the sweep's case_timeout_s); a case "
         "past it is a row with status error, the batch goes on, --resume runs it again",
+    )
+    b.add_argument(
+        "--pack",
+        type=int,
+        default=None,
+        metavar="K",
+        help="cases stepped in one MuJoCo model, at most (default 16; 1: each case alone); every row is the same",
     )
     b.add_argument("--quiet", action="store_true", help="no progress output")
 
@@ -279,6 +286,7 @@ def _cmd_batch(args) -> int:
         case_timeout_s=case_timeout_s,
         progress=not args.quiet,
         accept_changed_module=args.accept_changed_module,
+        **({} if args.pack is None else {"pack": args.pack}),
     )
     return result.exit_code  # 130 interrupted, 4 some cases failed, 1 some lost (resume), else 0
 

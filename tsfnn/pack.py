@@ -12,20 +12,37 @@ named views: a two-column field such as ``tendon_lengthspring`` reads the wrong 
 A case in a pack is its own run bit for bit (``tests/test_pack.py``: K cars of other masses, gains and faults,
 40,000 RK4 steps each): the trees are independent and MuJoCo's operations on them elementwise or per tree.
 
-This module builds the pack and says where each case lives (:class:`Pack`); stepping a pack in the simulation loop,
-batches and vector environments is the next step of the packs work and is not here yet.
+This module builds the pack and says where each case lives (:class:`Pack`, :func:`case_addresses`), and steps
+K :class:`tsfnn.sim.Simulation` objects in one (:class:`SimulationPack`, :func:`simulate_pack`): each case keeps
+its own controller, road, faults and logs, and the compiled loop (``tsfnn._numba``) runs every case's row before
+one ``mj_step`` of them all. A case that stops (a state past ``sim.divergence_limit``, a NaN command) is that case's
+divergence: it is held at rest from then on and the others go on, their rows unchanged. MuJoCo's instability warning
+(it resets the whole model) stops the pack (:class:`tsfnn.sim.PackReset`): :func:`simulate_pack` then runs its cases
+again alone. The cases of a pack share what one step shares: the vehicle and its model file, the plant's structure
+(the ideal plant: the compiled loop runs it alone), the time step, integrator, control period and duration, and a
+controller whose compute is a compiled kernel of one kind (:func:`pack_key` says which cases may share a pack).
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import mujoco
 import numpy as np
 
-__all__ = ["Pack", "pack_models", "prefix"]
+__all__ = [
+    "DEFAULT_PACK",
+    "Pack",
+    "SimulationPack",
+    "case_addresses",
+    "pack_key",
+    "pack_models",
+    "prefix",
+    "simulate_pack",
+]
 
 #: Element kinds whose per-element arrays are copied: array-name prefix -> (object type, count attribute).
 _KINDS = {
@@ -36,10 +53,16 @@ _KINDS = {
     "geom": (mujoco.mjtObj.mjOBJ_GEOM, "ngeom"),
     "sensor": (mujoco.mjtObj.mjOBJ_SENSOR, "nsensor"),
 }
-#: Floating-point arrays that are layout, not physics: the pack's own (frames, addresses) are kept.
-_LAYOUT = {"body_pos", "body_quat", "body_ipos", "body_iquat", "jnt_pos", "geom_pos", "geom_quat"}
+#: Floating-point arrays not copied: none today (each copy hangs on a frame at the origin, so a body's position in the
+#: pack is its position in its own model: a vehicle's wheelbase and track are copied with the rest).
+_LAYOUT: set[str] = set()
 #: The options every case of a pack must share (one mj_step steps them all).
 _SHARED_OPTIONS = ("timestep", "integrator", "gravity", "tolerance", "iterations", "solver")
+
+
+#: The batch's pack size by default (``tsfnn batch --pack``): at 16 cars a step costs about a third of a car's
+#: alone and a 64-car pack gains less than twice more (benchmarks/pack.py), while a batch's cases fill fewer packs.
+DEFAULT_PACK = 16
 
 
 def prefix(k: int) -> str:
@@ -136,3 +159,201 @@ def _copy_elements(single: mujoco.MjModel, pack: mujoco.MjModel, pre: str) -> No
             for a, b in arrays:
                 if a.dtype.kind == "f":
                     b[j] = a[i]
+            if kind == "tendon":  # its path's wrap parameters (a vehicle's lever arms): unnamed, so by position
+                adr, num, to = int(single.tendon_adr[i]), int(single.tendon_num[i]), int(pack.tendon_adr[j])
+                pack.wrap_prm[to : to + num] = single.wrap_prm[adr : adr + num]
+
+
+# --------------------------------------------------------------------------------------------- addresses
+
+
+def case_addresses(pack: Pack, case: int, single: mujoco.MjModel):
+    """Maps of ``single``'s (a case's own model's) addresses to the pack's for case ``case``: (qpos, dof, sensordata,
+    actuator), each an integer array indexed by the single model's address."""
+    pre, m, p = prefix(case), single, pack.model
+    qpos, dof = np.full(m.nq, -1, dtype=np.int64), np.full(m.nv, -1, dtype=np.int64)
+    for j in range(m.njnt):
+        jp = p.joint(pre + m.joint(j).name)
+        nq = (m.jnt_qposadr[j + 1] if j + 1 < m.njnt else m.nq) - m.jnt_qposadr[j]
+        nv = (m.jnt_dofadr[j + 1] if j + 1 < m.njnt else m.nv) - m.jnt_dofadr[j]
+        qpos[m.jnt_qposadr[j] : m.jnt_qposadr[j] + nq] = jp.qposadr[0] + np.arange(nq)
+        dof[m.jnt_dofadr[j] : m.jnt_dofadr[j] + nv] = jp.dofadr[0] + np.arange(nv)
+    sensors = np.full(m.nsensordata, -1, dtype=np.int64)
+    for i in range(m.nsensor):
+        a, d = int(m.sensor_adr[i]), int(m.sensor_dim[i])
+        sensors[a : a + d] = p.sensor(pre + m.sensor(i).name).adr[0] + np.arange(d)
+    actuators = np.array([p.actuator(pre + m.actuator(i).name).id for i in range(m.nu)], dtype=np.int64)
+    return qpos, dof, sensors, actuators
+
+
+# --------------------------------------------------------------------------------------------- stepping packs
+
+
+def pack_key(config) -> tuple | None:
+    """What the cases of one pack share, read off an experiment's config (before anything is built): equal keys may
+    share a pack; None for a case that runs alone (a non-ideal plant: the compiled loop runs the ideal one)."""
+    ideal = (
+        config.actuator.ideal
+        and not config.sensors.active
+        and config.tire.model == "tendon"
+        and config.suspension.travel_limit is None
+    )
+    if not ideal:
+        return None
+    s, c = config.sim, config.controller
+    vehicle = config.vehicle.type if config.vehicle is not None else "quarter_car"
+    return (vehicle, s.dt, s.integrator, s.control_every, s.n_steps, c.TYPE, getattr(c, "design", "corner"))
+
+
+class SimulationPack:
+    """K :class:`tsfnn.sim.Simulation` objects (built, not yet stepped) stepped in one MuJoCo model.
+
+    Raises ValueError, naming the case, when they cannot share one: a controller without a compiled kernel (or
+    numba off), kernels of other kinds or shapes, other vehicles, model structures, time steps, control periods or
+    durations. After :meth:`run` each simulation holds its own rows, as if run alone (``sim.trajectory()``), bit
+    for bit (tests/test_pack.py); ``wall_time_s`` is the pack's shared among its running cases.
+    """
+
+    def __init__(self, sims: Sequence):
+        from . import sim as sim_module
+
+        sims = list(sims)
+        if not sims:
+            raise ValueError("a pack needs at least one simulation")
+        s0 = sims[0]
+        kerns = []
+        for i, s in enumerate(sims):
+            kern = sim_module._CompiledChunks.kernel(s) if s.compiled else None
+            if kern is None:
+                raise ValueError(f"case {i}: its run is not in the compiled loop (a controller kernel, numba, ideal)")
+            for what in ("n_rows", "every"):
+                if getattr(s, what) != getattr(s0, what):
+                    raise ValueError(f"case {i}: its {what} differs from case 0's; a pack steps its cases together")
+            if type(s.plant) is not type(s0.plant) or s.plant.model_path != s0.plant.model_path:
+                raise ValueError(f"case {i}: its plant differs from case 0's (the vehicle, its model file)")
+            kerns.append(kern)
+        self.sims = sims
+        self.pack = pack = pack_models(s0.plant.model_path, [s.plant.model for s in sims])
+        self.data = data = mujoco.MjData(pack.model)
+        views = []
+        from . import _numba
+
+        for c, s in enumerate(sims):
+            qpos, dof, sensors, actuators = case_addresses(pack, c, s.plant.model)
+            data.qpos[qpos] = s.plant.data.qpos  # the state the run starts from (its plant's reset)
+            data.qvel[dof] = s.plant.data.qvel
+            p, nq = s.plant, s.plant.model.nq
+            state = [qpos[a] if a < nq else pack.model.nq + dof[a - nq] for a in p.state_adr]
+            road = (qpos[np.arange(nq)[p.road_adr[0]]], dof[np.arange(p.model.nv)[p.road_adr[1]]])
+            views.append(
+                _numba.mj_view(
+                    pack.model,
+                    data,
+                    state,
+                    road,
+                    sensors[np.asarray(p.acceleration_sel)],
+                    actuators[: len(p.input_names)],
+                )
+            )
+        import numba
+
+        kinds = {numba.typeof(k) for k in kerns}
+        if len(kinds) > 1:
+            raise ValueError(f"the cases' kernels differ in kind or shape ({len(kinds)} types); a pack holds one")
+        self._loop = sim_module._CompiledChunks(list(zip(sims, kerns, views)))
+        for c, s in enumerate(sims):
+            s._impl = _Member(self._loop, c)
+        self.k = 0
+
+    def __len__(self) -> int:
+        return len(self.sims)
+
+    @property
+    def done(self) -> bool:
+        return all(s.done for s in self.sims)
+
+    def run_chunk(self, k1: int) -> int:
+        """Rows from the pack's row reached to ``k1`` - 1 of every case still running (the faults due applied
+        between chunks, per case); returns the row reached. Raises :class:`tsfnn.sim.PackReset` (see the module)."""
+        from .sim import _compile_time
+
+        k1 = min(int(k1), self.sims[0].n_rows)
+        loop, stops = self._loop, self._loop.stops
+        while self.k < k1:
+            running = [c for c, s in enumerate(self.sims) if not s.done]
+            if not running:
+                break
+            t0, compile0 = time.perf_counter(), _compile_time()
+            k = self.k
+            end = k1
+            for c in running:
+                s = self.sims[c]
+                if s.apply_faults(k):
+                    self.pack.write(c, s.plant.model)
+                end = s.chunk_end(end)
+            self.k = loop.run_pack(k, end)
+            for c in running:
+                s = self.sims[c]
+                stop, row = (int(v) for v in stops[c])
+                if stop:
+                    s.k, s.divergence = row, loop.divergence(c, row, stop)
+                else:
+                    s.k = self.k
+            share = (time.perf_counter() - t0 - (_compile_time() - compile0)) / len(running)
+            for c in running:
+                self.sims[c]._wall_s += share
+        return self.k
+
+    def run(self, progress: Callable[[float], None] | None = None) -> None:
+        """Every row of every case (or up to its stop); ``progress`` as :meth:`tsfnn.sim.Simulation.run`'s."""
+        from .sim import one_blas_thread
+
+        n = self.sims[0].n_rows
+        step = max(1, n // 100) if progress is not None else n
+        if progress is not None:
+            progress(0.0)
+        with one_blas_thread():
+            while not self.done:
+                self.run_chunk(self.k + step)
+                if progress is not None and self.k < n:
+                    progress(self.k / n)
+        if progress is not None:
+            progress(1.0)
+
+
+class _Member:
+    """A pack's case seen from its Simulation: its observation; its rows are stepped by the pack alone."""
+
+    def __init__(self, loop, case: int):
+        self.loop, self.case = loop, case
+
+    def observation(self, k: int) -> np.ndarray:
+        return self.loop.observation(k, self.case)
+
+    def run(self, k0: int, k1: int):
+        raise RuntimeError("a case of a pack is stepped by its SimulationPack (run_chunk), not alone")
+
+
+def simulate_pack(configs: Sequence, progress: Callable[[float], None] | None = None) -> list:
+    """The trajectories of ``configs`` (experiments that share a pack: :func:`pack_key`), stepped in one MuJoCo
+    model; each is :func:`tsfnn.simulate`'s, bit for bit. After MuJoCo's instability warning in the pack
+    (:class:`tsfnn.sim.PackReset`), or when the cases cannot share a model, each runs alone."""
+    from .sim import PackReset, Simulation, simulate
+
+    sims = []
+    try:
+        sims = [Simulation(c) for c in configs]
+        try:
+            pack = SimulationPack(sims)
+        except ValueError:
+            pack = None
+        if pack is not None:
+            try:
+                pack.run(progress)
+                return [s.trajectory() for s in sims]
+            except PackReset:
+                pass
+    finally:
+        for s in sims:
+            s.close()
+    return [simulate(c, progress=progress) for c in configs]

@@ -136,6 +136,7 @@ class QuarterCar(MujocoPlant):
     ):
         sim = sim or SimConfig()
         self.config = plant
+        self.model_path = str(model_path)  #: the MJCF file the model was compiled from
         self.actuator_config = actuator = actuator or ActuatorConfig()
         self.tire_config = tire = tire or TireConfig()
         self.suspension_config = suspension = suspension or SuspensionConfig()

@@ -258,19 +258,29 @@ class Simulation:
         k1 = min(int(k1), self.n_rows)
         t0 = _time.perf_counter()
         compile0 = _compile_time()
-        faults, plant = self._faults, self.plant
         while self.k < k1 and self.divergence is None:
             k = self.k
-            if self._next_fault < len(faults) and faults[self._next_fault][0] == k:
-                while self._next_fault < len(faults) and faults[self._next_fault][0] == k:
-                    fault = faults[self._next_fault][1]
-                    plant.apply_fault(fault.factors, fault.corners(plant.corner_names))
-                    self._next_fault += 1
-                self._coef_from.append((k, plant.coefficient_vector()))
-            end = faults[self._next_fault][0] if self._next_fault < len(faults) else k1
-            self.k, self.divergence = self._impl.run(k, min(end, k1))
+            self.apply_faults(k)
+            self.k, self.divergence = self._impl.run(k, self.chunk_end(k1))
         self._wall_s += _time.perf_counter() - t0 - (_compile_time() - compile0)
         return self.k
+
+    def apply_faults(self, k: int) -> bool:
+        """Apply the faults due at row ``k`` (the row about to be simulated) to the plant; whether there were any."""
+        faults, plant = self._faults, self.plant
+        if not (self._next_fault < len(faults) and faults[self._next_fault][0] == k):
+            return False
+        while self._next_fault < len(faults) and faults[self._next_fault][0] == k:
+            fault = faults[self._next_fault][1]
+            plant.apply_fault(fault.factors, fault.corners(plant.corner_names))
+            self._next_fault += 1
+        self._coef_from.append((k, plant.coefficient_vector()))
+        return True
+
+    def chunk_end(self, k1: int) -> int:
+        """Where a chunk that should end at ``k1`` ends: at the next fault's row, if it comes first."""
+        faults = self._faults
+        return min(faults[self._next_fault][0], k1) if self._next_fault < len(faults) else k1
 
     def run(self, progress: Callable[[float], None] | None = None) -> None:
         """Every row (or up to a divergence); ``progress`` called with the fraction done about every 1 %, first with
@@ -719,10 +729,15 @@ class _PythonChunks:
 class _CompiledChunks:
     """Rows of the ideal loop in tsfnn._numba's compiled loop (the same steps on the same memory, bit for bit the
     Python rows), offered when the controller's ``compute`` is a compiled kernel itself (its ``compiled_kernel()``
-    returns the kernel's arrays, of any kind that :func:`tsfnn._numba.control_step` knows)."""
+    returns the kernel's arrays, of any kind that :func:`tsfnn._numba.control_step` knows).
 
-    @classmethod
-    def for_simulation(cls, sim: Simulation):
+    The loop steps the cases of one MuJoCo model (:mod:`tsfnn.pack`): ``cases`` are (simulation, kernel, view) of
+    each, its logs the simulation's own; a run alone is the pack of one (:meth:`for_simulation`)."""
+
+    @staticmethod
+    def kernel(sim: Simulation):
+        """The kernel the compiled loop runs for ``sim``'s controller, or None (a kind the loop cannot compile, a
+        vehicle without corner levers, signals the kernel does not carry, mj_step not bound here)."""
         kernel = getattr(sim.controller, "compiled_kernel", None)
         kern = kernel() if kernel is not None else None
         if kern is None:
@@ -736,50 +751,92 @@ class _CompiledChunks:
             if lever is None:
                 return None
             kern = _numba.corners_kernel(kern, lever)
-        if len(sim.signal_names) != kern.sig.size:
+        if len(sim.signal_names) != kern.sig.size or _numba.closed_loop(kern) is None:
             return None
-        run = _numba.closed_loop(kern)
-        return None if run is None else cls(sim, run, kern, _numba)
+        return kern
 
-    def __init__(self, sim: Simulation, run, kern, _numba):
-        plant, logs, cfg = sim.plant, sim._logs, sim.config
-        self.sim, self.run_rows, self.kern, self.codes = sim, run, kern, _numba
-        self.mj = _numba.mj_view(plant.model, plant.data, plant.state_adr, plant.road_adr, plant.acceleration_sel)
+    @classmethod
+    def for_simulation(cls, sim: Simulation):
+        kern = cls.kernel(sim)
+        if kern is None:
+            return None
+        from . import _numba
+
+        p = sim.plant
+        view = _numba.mj_view(p.model, p.data, p.state_adr, p.road_adr, p.acceleration_sel, range(len(p.input_names)))
+        return cls([(sim, kern, view)])
+
+    def __init__(self, cases):
+        from numba.typed import List
+
+        from . import _numba
+
+        sims, kerns, views = zip(*cases)
+        self.sims, self.codes = sims, _numba
+        plant0 = sims[0].plant
+        n_act, n_x = len(plant0.input_names), len(plant0.state_adr)
         rows = lambda a: a.reshape(len(a), -1)  # noqa: E731 (the quarter car's (n,) columns as (n, 1) views)
-        self.logs = _numba.Logs(
-            sim.t,
-            rows(sim.z_r),
-            rows(sim.dz_r),
-            logs.x,
-            rows(logs.acc),
-            rows(logs.u_cmd),
-            rows(logs.u),
-            logs.sig,
-            sim.every,
-            float(plant.config.u_max),
-            float(cfg.sim.divergence_limit),
-        )
-        self.x = np.empty(len(plant.state_adr))
-        n_act, n_x = len(plant.input_names), len(plant.state_adr)
-        self.state = np.zeros(3 * n_act + n_x)  # u_prev, u, u_cmd per actuator, carried between chunks; the plant's x
-        self.x_reached = self.state[3 * n_act :]  # at the row reached
+        logs = [
+            _numba.Logs(
+                sim.t,
+                rows(sim.z_r),
+                rows(sim.dz_r),
+                sim._logs.x,
+                rows(sim._logs.acc),
+                rows(sim._logs.u_cmd),
+                rows(sim._logs.u),
+                sim._logs.sig,
+                sim.every,
+                float(sim.plant.config.u_max),
+                float(sim.config.sim.divergence_limit),
+            )
+            for sim in sims
+        ]
+        # one numba type for every case (a TypingError when they differ: the cases cannot share a loop)
+        self.mjs, self.kerns, self.logs = List(views), List(kerns), List(logs)
+        self.xs = np.empty((len(sims), n_x))
+        # u_prev, u, u_cmd per actuator, carried between chunks, then the plant's x at the row reached, per case
+        self.states = np.zeros((len(sims), 3 * n_act + n_x))
+        self.x_reached = self.states[:, 3 * n_act :]
+        self.stops = np.zeros((len(sims), 2), dtype=np.int64)  # (code, row) of each case: (DONE, 0) while it runs
+        args = (self.mjs, self.kerns, self.logs, 0, 0, self.xs, self.states, self.stops)
+        run = _numba.closed_loop(kerns[0])
         # compile (or load) the loop for this kernel's kind now, with an empty chunk: not counted as simulation time
-        with _numba.compiling(run, self.mj, kern, self.logs, 0, 0, self.x, self.state):
-            run(self.mj, kern, self.logs, 0, 0, self.x, self.state)
+        with _numba.compiling(run, *args):
+            run(*args)
         # always these arrays: the call skips numba's typing of them (an environment's chunk is two rows)
-        self.run_rows = _numba.entry_point(run, self.mj, kern, self.logs, 0, 0, self.x, self.state)
+        self.run_rows = _numba.entry_point(run, *args)
 
-    def observation(self, k: int) -> np.ndarray:
-        return self.x_reached.copy()  # plant.state() at row k, the row reached, as the loop left it
+    def observation(self, k: int, case: int = 0) -> np.ndarray:
+        return self.x_reached[case].copy()  # plant.state() at row k, the row reached, as the loop left it
 
     def run(self, k0: int, k1: int) -> tuple[int, Divergence | None]:
-        k, code = self.run_rows(self.mj, self.kern, self.logs, k0, k1, self.x, self.state)
-        c = self.codes
-        if code == c.DONE:
-            return k, None
-        lim, t_k = self.sim.config.sim.divergence_limit, float(self.sim.t[k])
-        names = self.sim.plant.state_names
-        if code == c.STATE_LIMIT:  # stopped before the control step: the state is in qpos, qvel
-            return k, Divergence(t_k, tuple(self.sim.plant.state().tolist()), _state_limit(lim), state_names=names)
+        """Rows k0 .. k1 - 1 of a run alone: (the row reached, its divergence or None)."""
+        k, code = self.run_rows(self.mjs, self.kerns, self.logs, k0, k1, self.xs, self.states, self.stops)
+        if code == self.codes.BAD_QACC:
+            return k, self.divergence(0, k, code)
+        stop, row = self.stops[0]
+        return (k, None) if stop == self.codes.DONE else (int(row), self.divergence(0, int(row), int(stop)))
+
+    def run_pack(self, k0: int, k1: int) -> int:
+        """Rows k0 .. k1 - 1 of every case not stopped (the pack's row reached); ``stops`` says which stopped where.
+        Raises :class:`PackReset` when MuJoCo reset the model (its instability warning): every case's rows from
+        there are lost (run them alone)."""
+        k, code = self.run_rows(self.mjs, self.kerns, self.logs, k0, k1, self.xs, self.states, self.stops)
+        if code == self.codes.BAD_QACC:
+            raise PackReset(f"MuJoCo's instability warning at t = {float(self.sims[0].t[k]):.6g} s")
+        return k
+
+    def divergence(self, case: int, k: int, code: int) -> Divergence:
+        """The divergence of ``case`` stopped at row ``k`` with ``code`` (tsfnn._numba's return codes)."""
+        sim, c = self.sims[case], self.codes
+        lim, t_k, names = sim.config.sim.divergence_limit, float(sim.t[k]), sim.plant.state_names
+        if code == c.STATE_LIMIT:  # stopped before the control step: the state it reached
+            return Divergence(t_k, tuple(self.x_reached[case].tolist()), _state_limit(lim), state_names=names)
         reason = _NAN_COMMAND if code == c.NAN_COMMAND else _BAD_QACC
-        return k, Divergence(t_k, tuple(float(v) for v in self.x), reason, state_names=names)
+        return Divergence(t_k, tuple(float(v) for v in self.xs[case]), reason, state_names=names)
+
+
+class PackReset(RuntimeError):
+    """MuJoCo reset a pack's model (its instability warning, from one case's step): the pack's rows from there are
+    not its cases' own; each case is run again alone."""

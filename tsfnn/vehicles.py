@@ -130,7 +130,8 @@ class _Vehicle(MujocoPlant):
         self.J_u[:, n_ch:] = np.eye(n_c)
         self.mass_diag = np.concatenate([[self.m_body], self.inertia, self.m_us])
 
-        self.model = m = mujoco.MjModel.from_xml_path(str(model_path or MODELS[self.TYPE]))
+        self.model_path = str(model_path or MODELS[self.TYPE])  #: the MJCF file the model was compiled from
+        self.model = m = mujoco.MjModel.from_xml_path(self.model_path)
         self.data = mujoco.MjData(m)
         ids = lambda kind, names: [mujoco.mj_name2id(m, kind, s) for s in names]  # noqa: E731
         jnt = mujoco.mjtObj.mjOBJ_JOINT

@@ -35,8 +35,9 @@ class _Worker:
     """One worker process (:func:`tsfnn.batch.worker.serve`), the pipe to it, and what it is doing.
 
     ``cases``: the cases of the task it was given that it has not recorded yet, in order; ``running``: the one it
-    said it started (the first of them); ``deadline``: when its simulation passes the case's time limit plus grace
-    (cleared once the simulation has ended).
+    said it started (the first of them); ``pack``: the cases of the pack it said it is stepping (empty when it runs
+    a case alone); ``deadline``: when its simulation passes the case's time limit plus grace, or the pack's (the sum
+    of its cases'), cleared once the simulation has ended.
     """
 
     def __init__(self, ctx, initargs):
@@ -49,6 +50,7 @@ class _Worker:
         self.started_at = 0.0
         self.deadline: float | None = None
         self.timeout_s: float | None = None
+        self.pack: list[str] = []
 
     def give(self, task: list, keep_of, timeout_s) -> None:
         self.cases.extend(task)
@@ -62,15 +64,23 @@ class _Worker:
         try:
             while self.conn.poll():
                 msg = self.conn.recv()
-                if msg[0] == "started":
-                    self.running, self.started_at = msg[1], time.monotonic()
+                if msg[0] in ("started", "pack"):
+                    self.started_at = time.monotonic()
+                    self.running, self.pack = (msg[1], []) if msg[0] == "started" else (None, list(msg[1]))
                     if self.timeout_s is not None:
-                        self.deadline = self.started_at + self.timeout_s + timeout_grace_s(self.timeout_s)
+                        limit = self.timeout_s * max(1, len(self.pack))
+                        self.deadline = self.started_at + limit + timeout_grace_s(limit)
                 elif msg[0] == "simulated":
                     self.deadline = None
                 else:  # ("record", case_id, record)
-                    self.running, self.deadline = None, None
-                    done.append((self.cases.popleft(), msg[2]))
+                    case = next(c for c in self.cases if c.case_id == msg[1])
+                    self.cases.remove(case)
+                    self.running = None
+                    if msg[1] in self.pack:
+                        self.pack.remove(msg[1])
+                    if not self.pack:
+                        self.deadline = None
+                    done.append((case, msg[2]))
         except (EOFError, OSError):
             return done, True
         return done, False
@@ -102,16 +112,40 @@ class _Worker:
         self.conn.close()
 
 
-def _run_local(todo, workers: int, start_method: str, keep_of, timeout_s, sink) -> int:
-    """Run ``todo`` on ``workers`` worker processes; returns the number of cases lost (none: every case ends as a
-    row, also the one whose worker died or never returned).
+def packed_tasks(cases, pack: int) -> list[list]:
+    """The tasks of ``cases``: packs of up to ``pack`` cases that can share one MuJoCo model
+    (:func:`tsfnn.pack.pack_key`: the same vehicle, ideal plant, time step, control period, duration and controller
+    type), in the order of their first case; a case that can share none is a task of its own."""
+    from ..pack import pack_key
 
-    Each worker process runs one case at a time and says which (:func:`tsfnn.batch.worker.serve`), so a process
-    that dies (any signal, ``os._exit``, a segfault in native code, the OOM killer) costs an attempt to the case it
-    was running and to no other; that case starts again on a new process, and after ``_MAX_ATTEMPTS`` deaths it is
-    an "error" row saying how its process died. A case past ``timeout_s`` (plus
+    if pack <= 1:
+        return [[c] for c in cases]
+    open_: dict[tuple, list] = {}
+    tasks: list[list] = []
+    for c in cases:
+        key = pack_key(c.config)
+        if key is None:
+            tasks.append([c])
+            continue
+        task = open_.get(key)
+        if task is None or len(task) >= pack:
+            task = open_[key] = []
+            tasks.append(task)
+        task.append(c)
+    return tasks
+
+
+def _run_local(todo, workers: int, start_method: str, keep_of, timeout_s, sink) -> int:
+    """Run the tasks ``todo`` (lists of cases: :func:`packed_tasks`) on ``workers`` worker processes; returns the
+    number of cases lost (none: every case ends as a row, also the one whose worker died or never returned).
+
+    Each worker process runs one task at a time and says what it runs (:func:`tsfnn.batch.worker.serve`), so a
+    process that dies (any signal, ``os._exit``, a segfault in native code, the OOM killer) running a case alone
+    costs an attempt to that case and to no other; that case starts again on a new process, and after
+    ``_MAX_ATTEMPTS`` deaths it is an "error" row saying how its process died. A process that dies stepping a pack
+    charges no case: the pack's cases run again alone. A case past ``timeout_s`` (plus
     :func:`~tsfnn.batch.worker.timeout_grace_s`) whose simulation does not stop by itself has its process ended and
-    replaced: it is a "timed out" row.
+    replaced: it is a "timed out" row (a pack past the sum of its cases' limits: its cases run again alone).
 
     ``keep_of``: case id -> what the case keeps; ``timeout_s``: each case's limit (None: none); ``sink``: receives
     ``on_record(case, record)``, ``tick()`` and ``message(text)`` (the batch folder). Raises KeyboardInterrupt after
@@ -135,10 +169,10 @@ def _run_local(todo, workers: int, start_method: str, keep_of, timeout_s, sink) 
             while queue or any(w.cases for w in pool):
                 for w in pool:
                     if not w.cases and queue:
-                        w.give([queue.popleft()], keep_of, timeout_s)
+                        w.give(queue.popleft(), keep_of, timeout_s)
                 while queue and len(pool) < workers:
                     pool.append(_Worker(ctx, initargs))
-                    pool[-1].give([queue.popleft()], keep_of, timeout_s)
+                    pool[-1].give(queue.popleft(), keep_of, timeout_s)
                 deadlines = [w.deadline for w in pool if w.deadline is not None]
                 wait_s = min([1.0, *(d - time.monotonic() for d in deadlines)])
                 mp.connection.wait([w.conn for w in pool] + [w.process.sentinel for w in pool], max(wait_s, 0.0))
@@ -153,9 +187,13 @@ def _run_local(todo, workers: int, start_method: str, keep_of, timeout_s, sink) 
                     elif w.overdue():
                         pool.remove(w)
                         w.end("kill")
+                        if w.pack:  # the pack's time: its cases again alone, each with its own limit
+                            sink.message(f"tsfnn: a pack of {len(w.pack)} cases passed its time; running them alone")
+                            queue.extendleft(reversed([[c] for c in w.cases]))
+                            continue
                         case = w.cases.popleft()
                         sink.on_record(case, timed_out_record(case.case_id, timeout_s, time.monotonic() - w.started_at))
-                        queue.extendleft(reversed(w.cases))  # the rest of its task had not started
+                        queue.extendleft(reversed([[c] for c in w.cases]))  # the rest of its task had not started
                 sink.tick()
         except BaseException:
             for w in pool:
@@ -167,12 +205,20 @@ def _run_local(todo, workers: int, start_method: str, keep_of, timeout_s, sink) 
 
 
 def _charge_death(w: _Worker, attempts: dict[str, int], sink) -> list:
-    """Worker ``w`` died: charge an attempt to the case it was running (the first of its unfinished ones: a process
-    that dies before it says it started one dies of that one's set-up) and return the cases to start again: that
-    case while it has attempts left, then the others of its task, which had not started and are not charged."""
+    """Worker ``w`` died: the tasks to start again. Stepping a pack, it charges no case: each case of the pack not
+    yet recorded runs again alone (a pack of one), so that only the culprit is charged. Else it charges an attempt
+    to the case it was running (the first of its unfinished ones: a process that dies before it says it started
+    one dies of that one's set-up): that case again while it has attempts left, then the others of its task, which
+    had not started and are not charged, each alone."""
     if not w.cases:  # died idle (killed from outside between cases): nothing to charge
         return []
-    return charge(w.cases[0], how_it_died(w.process.exitcode), attempts, sink) + list(w.cases)[1:]
+    if w.pack:
+        sink.message(
+            f"tsfnn: a worker process died stepping a pack of {len(w.pack)} cases "
+            f"({how_it_died(w.process.exitcode)}); running them alone"
+        )
+        return [[c] for c in w.cases]
+    return [[c] for c in charge(w.cases[0], how_it_died(w.process.exitcode), attempts, sink) + list(w.cases)[1:]]
 
 
 def charge(case, how: str, attempts: dict[str, int], sink) -> list:

@@ -14,7 +14,6 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 from ..config import ConfigError
-from .sweep import Case
 from .worker import _one_line
 
 #: The first Ray with token authentication (RAY_AUTH_MODE=token); the ray extra requires it.
@@ -372,13 +371,16 @@ class _Job:
         self.case_id, self.mapping = case_id, mapping
 
 
-def _supervised_case(case_id: str, mapping, keep, timeout_s, search_dirs=()) -> tuple[str, Any]:
-    """A Ray task: the case run in a process of its own under this Ray worker, as the local engine runs it.
+def _supervised_task(jobs, keep_of, timeout_s, search_dirs=()) -> tuple[str, Any, list]:
+    """A Ray task: a task of cases (one, or a pack: :func:`tsfnn.batch.worker.run_pack`) run in a process of its
+    own under this Ray worker, as the local engine runs it.
 
-    Returns ("record", record); ("died", how) when the case's process died (the driver charges the attempt and
-    starts it again); or ("timed out", wall_s) when it passed ``timeout_s`` plus grace without stopping by itself
-    (its process was ended). The Ray worker itself survives whatever the case does, and says how the case's process
-    died (a dead Ray worker says only that it died).
+    Returns (what, value, records): the (case, record) pairs finished, and what ended the task: ("done", None);
+    ("died", how) when the process died running a case alone (the first unfinished: the driver charges it);
+    ("pack", how) when it died stepping a pack, or the pack passed its time (the driver runs its cases alone); or
+    ("timed out", wall_s) when a case alone passed ``timeout_s`` plus grace without stopping (its process was
+    ended). The Ray worker itself survives whatever the case does, and says how the case's process died (a dead Ray
+    worker says only that it died).
     """
     import multiprocessing as mp
 
@@ -392,24 +394,29 @@ def _supervised_case(case_id: str, mapping, keep, timeout_s, search_dirs=()) -> 
         with _SingleThreadedBlas():
             _CHILD = _Worker(ctx, (os.getpid(), tuple(search_dirs)))
     w = _CHILD
-    w.give([_Job(case_id, mapping)], {case_id: keep}, timeout_s)
+    w.give(jobs, keep_of, timeout_s)
+    records = []
     while True:
         mp.connection.wait([w.conn, w.process.sentinel], 1.0)
         done, dead = w.dead()
-        if done:
-            return "record", done[0][1]
+        records += [(case.case_id, record) for case, record in done]
+        if not w.cases:
+            return "done", None, records
         if dead:
             _CHILD = None
             w.end("reap")
-            return "died", how_it_died(w.process.exitcode)
+            return ("pack" if w.pack else "died"), how_it_died(w.process.exitcode), records
         if w.overdue():
             _CHILD = None
             w.end("kill")
-            return "timed out", time.monotonic() - w.started_at
+            if w.pack:
+                return "pack", f"the pack passed its time ({len(w.pack)} cases)", records
+            return "timed out", time.monotonic() - w.started_at, records
 
 
 def _run_ray(ray, todo, workers: int | None, keep_of, timeout_s, sink) -> None:
-    """Run ``todo`` as Ray tasks on a connected Ray (:func:`_supervised_case`), every case to its row.
+    """Run the tasks ``todo`` (lists of cases: ``engine_local.packed_tasks``) as Ray tasks on a connected Ray
+    (:func:`_supervised_task`: a pack is the unit of work), every case to its row.
 
     ``workers`` caps the cases in flight (None: all); ``keep_of``, ``timeout_s`` and ``sink`` as for
     :func:`tsfnn.batch.engine_local._run_local`, and as there a case whose process dies is charged an attempt
@@ -421,31 +428,42 @@ def _run_ray(ray, todo, workers: int | None, keep_of, timeout_s, sink) -> None:
     from .worker import timed_out_record
 
     # Ray retries nothing: a case's deaths are counted here, one case at a time
-    remote = ray.remote(num_cpus=1, max_retries=0)(_supervised_case)
+    remote = ray.remote(num_cpus=1, max_retries=0)(_supervised_task)
     dirs = search_dirs()
-    limit = workers or len(todo)  # on a cluster (or a Ray already running) --workers caps the cases in flight
+    limit = workers or len(todo)  # on a cluster (or a Ray already running) --workers caps the tasks in flight
     queue = deque(todo)
-    in_flight: dict[Any, Case] = {}
+    in_flight: dict[Any, list] = {}
     attempts: dict[str, int] = {}
     try:
         while queue or in_flight:
             while queue and len(in_flight) < limit:
-                c = queue.popleft()
-                in_flight[remote.remote(c.case_id, c.mapping, keep_of[c.case_id], timeout_s, dirs)] = c
+                task = queue.popleft()
+                jobs = [_Job(c.case_id, c.mapping) for c in task]
+                in_flight[remote.remote(jobs, {c.case_id: keep_of[c.case_id] for c in task}, timeout_s, dirs)] = task
             ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=1.0)
             for ref in ready:
-                case = in_flight.pop(ref)
+                task = in_flight.pop(ref)
                 try:
-                    kind, value = ray.get(ref)
-                except ray.exceptions.RayError as err:  # the Ray worker (or its node) died under the case
-                    queue.extendleft(charge(case, f"the Ray worker died: {_one_line(err)[:200]}", attempts, sink))
+                    what, value, records = ray.get(ref)
+                except ray.exceptions.RayError as err:  # the Ray worker (or its node) died under the task
+                    how = f"the Ray worker died: {_one_line(err)[:200]}"
+                    if len(task) > 1:  # a pack's: its cases alone, none charged
+                        queue.extendleft(reversed([[c] for c in task]))
+                    else:
+                        queue.extendleft([[c] for c in charge(task[0], how, attempts, sink)])
                     continue
-                if kind == "record":
-                    sink.on_record(case, value)
-                elif kind == "died":
-                    queue.extendleft(charge(case, value, attempts, sink))
-                else:
-                    sink.on_record(case, timed_out_record(case.case_id, timeout_s, value))
+                by_id = {c.case_id: c for c in task}
+                for case_id, record in records:
+                    sink.on_record(by_id.pop(case_id), record)
+                left = [c for c in task if c.case_id in by_id]
+                if what == "pack":
+                    sink.message(f"tsfnn: a pack of {len(left)} cases stopped ({value}); running them alone")
+                    queue.extendleft(reversed([[c] for c in left]))
+                elif what == "died":
+                    queue.extendleft(reversed([[c] for c in charge(left[0], value, attempts, sink) + left[1:]]))
+                elif what == "timed out":
+                    sink.on_record(left[0], timed_out_record(left[0].case_id, timeout_s, value))
+                    queue.extendleft(reversed([[c] for c in left[1:]]))
             sink.tick()
     except BaseException:
         for ref in in_flight:

@@ -17,9 +17,10 @@ from ..config import ConfigError, dumps_toml, read_toml
 from ..folder_lock import folder_lock
 from ..interrupts import signals_as_interrupts
 from ..io import atomic_path, atomic_write_text, json_safe, read_json
+from ..pack import DEFAULT_PACK
 from ..progress import Progress
 from ..provenance import provenance
-from .engine_local import _run_local
+from .engine_local import _run_local, packed_tasks
 from .engine_ray import _check_ray_installed, _run_ray, ray_session
 from .results import _column_value, _row, _write_results
 from .sweep import Case, Sweep, _as_read, _check_timeout
@@ -138,6 +139,7 @@ def run_batch(
     progress: bool = True,
     mp_start_method: str = "forkserver",
     accept_changed_module: bool = False,
+    pack: int = DEFAULT_PACK,
 ) -> BatchResult:
     """Run every case of ``sweep`` and write the batch folder ``out_dir`` (see :mod:`tsfnn.batch`).
 
@@ -177,6 +179,11 @@ def run_batch(
     accept_changed_module : bool
         Resume although a controller module changed since finished cases ran; the report then names the cases of
         each version of the module.
+    pack : int
+        Cases stepped in one MuJoCo model (:mod:`tsfnn.pack`), at most: the cases that can share one (the same
+        vehicle, ideal plant, time step, control period, duration and controller type, the controller a compiled
+        kernel) go in packs of up to ``pack``, fewer when that leaves a worker idle; the rest run alone. 1: every
+        case alone. Every case's row is its ``tsfnn run``'s either way.
 
     Returns
     -------
@@ -196,6 +203,8 @@ def run_batch(
     """
     t0 = time.perf_counter()
     plan = _plan(sweep, Path(out_dir), engine, workers, address, resume, keep, case_timeout_s, mp_start_method)
+    if not isinstance(pack, int) or isinstance(pack, bool) or pack < 1:
+        raise ConfigError("--pack", f"must be a whole number of cases >= 1, got {pack!r}")
     with folder_lock(plan.out_dir):  # one process per batch folder, from the resume's read to the last row
         # Everything up to the Ray connection only reads: a bad --address must leave the folder as it was.
         if resume:
@@ -215,7 +224,7 @@ def run_batch(
             bar = Progress("batch", len(sweep.cases), unit="cases", enabled=progress, initial=len(finished))
             folder = _BatchFolder(plan, finished, bar)
             folder.open()
-            lost, interrupted = folder.run(todo, ray)
+            lost, interrupted = folder.run(todo, ray, pack)
     return BatchResult(
         total=len(sweep.cases),
         done=folder.done,
@@ -361,17 +370,20 @@ class _BatchFolder:
         )
         self.flush()
 
-    def run(self, todo: list[Case], ray) -> tuple[int, bool]:
-        """Run ``todo`` on the plan's engine; returns (cases lost, interrupted). The table is whole at the end."""
+    def run(self, todo: list[Case], ray, pack: int = 1) -> tuple[int, bool]:
+        """Run ``todo`` on the plan's engine, in packs of up to ``pack`` cases; returns (cases lost, interrupted).
+        The table is whole at the end."""
         plan = self.plan
         interrupted = False
+        n_workers = plan.workers or (os.cpu_count() or 1)
+        tasks = packed_tasks(todo, min(pack, max(1, -(-len(todo) // n_workers))))  # no worker left idle
         try:
             with signals_as_interrupts(sigterm=True):  # SIGTERM (a scheduler, ``kill``) stops it as Ctrl-C does
-                if todo and plan.engine == "local":
-                    workers = min(plan.workers or os.cpu_count() or 1, len(todo))
-                    _run_local(todo, workers, plan.mp_start_method, plan.keep_of, plan.case_timeout_s, self)
-                elif todo:
-                    _run_ray(ray, todo, plan.workers, plan.keep_of, plan.case_timeout_s, self)
+                if tasks and plan.engine == "local":
+                    workers = min(plan.workers or os.cpu_count() or 1, len(tasks))
+                    _run_local(tasks, workers, plan.mp_start_method, plan.keep_of, plan.case_timeout_s, self)
+                elif tasks:
+                    _run_ray(ray, tasks, plan.workers, plan.keep_of, plan.case_timeout_s, self)
         except KeyboardInterrupt:  # the cases' code runs in other processes: this is a signal to this one
             interrupted = True
         finally:

@@ -112,14 +112,7 @@ def run_case(
         watch = None if case_timeout_s is None else _timeout_watch(t0, case_timeout_s, config.sim.duration)
         traj = simulate(config, progress=watch)  # a divergence comes with its hint (diagnostics.diagnose)
         event("simulated")
-        if traj.divergence is None:
-            record["status"] = "ok"
-            record["metrics"] = {k: float(v) for k, v in compute_metrics(traj, config).items()}
-        else:
-            record["status"] = "diverged"
-            record["error"] = _one_line(traj.divergence.message())
-        if keep in ("trajectories", "recordings"):
-            files.update(_artefacts(traj, config, keep, case_id))
+        _score(record, files, traj, config, keep, case_id, compute_metrics)
     except _CaseTimeout as err:  # the user's limit, not a bug: no traceback
         record["error"] = _one_line(str(err))
     except ConfigError as err:
@@ -135,14 +128,119 @@ def run_case(
     return record
 
 
+def _score(record, files, traj, config, keep, case_id: str, compute_metrics) -> None:
+    """A simulated case's status, error or metrics, and its kept files, into its record."""
+    if traj.divergence is None:
+        record["status"] = "ok"
+        record["metrics"] = {k: float(v) for k, v in compute_metrics(traj, config).items()}
+    else:
+        record["status"] = "diverged"
+        record["error"] = _one_line(traj.divergence.message())
+    if keep in ("trajectories", "recordings"):
+        files.update(_artefacts(traj, config, keep, case_id))
+
+
+def run_pack(task, on_event: Callable[..., None] | None = None) -> list[tuple[str, dict[str, Any]]]:
+    """The cases of ``task`` (``(case_id, mapping, keep, case_timeout_s)`` each) stepped in one MuJoCo model
+    (:class:`tsfnn.pack.SimulationPack`); returns ``(case_id, record)`` of each, in order, as :func:`run_case`'s.
+
+    ``on_event("pack", case_ids)`` is called when the pack starts stepping (the parent then knows that a death from
+    here is the pack's: it runs the cases again alone, so that only the culprit is charged). What cannot share the
+    pack runs alone first, here, through :func:`run_case` (its own events): a case whose config or controller
+    cannot be built, all of them when the cases cannot share one model. The pack's wall-time limit is the sum of its
+    cases' ``case_timeout_s``; past it, or after MuJoCo reset the pack's model, each case runs again alone.
+    """
+    _warm_up()
+    event = on_event or (lambda *a: None)
+    from ..metrics import compute_metrics
+    from ..pack import SimulationPack
+    from ..plant import quiet_mujoco_log
+    from ..sim import PackReset, Simulation
+
+    quiet_mujoco_log()
+
+    def alone(cases):
+        out = []
+        for case_id, mapping, keep, timeout_s in cases:
+            ev = (lambda name, case_id=case_id: event(name, case_id)) if on_event else None
+            out.append((case_id, run_case(case_id, mapping, keep, timeout_s, on_event=ev)))
+        return out
+
+    sims, packed, records = [], [], {}
+    t0 = time.perf_counter()
+    try:
+        for case in task:
+            try:
+                config = experiment_from_mapping(case[1])
+                sims.append(Simulation(config))
+                packed.append(case)
+            except BaseException as err:  # noqa: BLE001 - it runs alone, where its error is its row
+                if from_signal(err):
+                    raise
+                records.update(alone([case]))
+        if packed:
+            try:
+                pack = SimulationPack(sims)
+            except ValueError:
+                pack = None
+            if pack is None:
+                for s in sims:
+                    s.close()
+                sims = []
+                records.update(alone(packed))
+            else:
+                limits = [c[3] for c in packed]
+                limit = None if any(v is None for v in limits) else sum(limits)
+                event("pack", [c[0] for c in packed])
+                watch = (
+                    None
+                    if limit is None
+                    else _timeout_watch(time.perf_counter(), limit, packed[0][1]["sim"]["duration"])
+                )
+                try:
+                    pack.run(watch)
+                except (PackReset, _CaseTimeout):
+                    pack = None
+                for s in sims:
+                    s.close()
+                if pack is None:
+                    sims = []
+                    records.update(alone(packed))
+                else:
+                    wall = time.perf_counter() - t0
+                    for case, s in zip(packed, sims):
+                        case_id, mapping, keep, _ = case
+                        record = {"case_id": case_id, "status": "error", "error": None, "traceback": None,
+                                  "metrics": {}}  # fmt: skip
+                        files: dict[str, bytes] = {}
+                        try:
+                            traj = s.trajectory()
+                            _score(record, files, traj, traj.config, keep, case_id, compute_metrics)
+                        except BaseException as err:  # noqa: BLE001 - as run_case's
+                            if from_signal(err):
+                                raise
+                            record["error"] = _one_line(f"{type(err).__name__}: {err}")
+                            record["traceback"] = user_traceback(err)
+                        record["wall_s"] = wall / len(packed)  # the pack's, shared
+                        record["provenance"] = provenance(s.config)
+                        record["files"] = files
+                        records[case_id] = record
+    finally:
+        for s in sims:
+            s.close()
+    return [(c[0], records[c[0]]) for c in task]
+
+
 def serve(conn, driver_pid: int | None = None, search_dirs: tuple[str, ...] = ()) -> None:
     """A worker process's life: run the tasks that arrive on ``conn`` until it closes (or sends None).
 
-    A task is a tuple of cases ``(case_id, mapping, keep, case_timeout_s)``, run one after the other (one case
-    today; a pack of several is the same message). For each, the process sends ``("started", case_id)`` when it
-    starts, ``("simulated", case_id)`` when its simulation has ended, and ``("record", case_id, record)``. So the
-    parent knows at every instant which case this process is running: when the process dies, that case alone is
-    charged, and the cases of its task that had not started are simply sent again.
+    A task is a tuple of cases ``(case_id, mapping, keep, case_timeout_s)``: one case, or a pack of several
+    (:func:`run_pack`). For a case run alone, the process sends ``("started", case_id)`` when it starts,
+    ``("simulated", case_id)`` when its simulation has ended, and ``("record", case_id, record)``; for a pack,
+    ``("pack", case_ids)`` when it starts stepping, then a record for each. So the parent knows at every instant
+    what this process is running: when it dies running a case alone, that case alone is charged, and the cases of
+    its task that had not started are simply sent again; when it dies stepping a pack, none is charged and each case
+    of the pack not yet recorded runs again alone.
     """
     _init_worker(driver_pid, search_dirs)
     while True:
@@ -152,6 +250,10 @@ def serve(conn, driver_pid: int | None = None, search_dirs: tuple[str, ...] = ()
             return
         if task is None:
             return
+        if len(task) > 1:  # a pack: its records are sent as they are ready, in order
+            for case_id, record in run_pack(task, on_event=lambda name, ids: conn.send((name, ids))):
+                conn.send(("record", case_id, record))
+            continue
         for case_id, mapping, keep, timeout_s in task:
 
             def event(name: str, case_id=case_id) -> None:

@@ -60,6 +60,7 @@ test suite checks that, and the Riccati residual of the whole design.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import ClassVar, Literal
 
@@ -68,7 +69,8 @@ import scipy.linalg
 
 from ..configtools import require
 from ..linear_model import plant_matrices
-from .base import Controller
+from ..numba_switch import NUMBA
+from .base import RUN_PERIODS, Controller
 
 __all__ = ["Config", "LQRController", "LQRDesign", "design", "design_vehicle", "build", "build_vehicle"]
 
@@ -176,11 +178,21 @@ class LQRController(Controller):
         self.K = lqr.K
         self.P = lqr.P
         self.whole = lqr.K.ndim == 2
+        self._kernel = None
+        if not self.whole and NUMBA.wanted(RUN_PERIODS.get()):  # numba on for this run (tsfnn.numba_switch)
+            from . import law_kernels
+
+            self._kernel = law_kernels.gain(self.K)
+            self.compute = self._bound = functools.partial(law_kernels.gain_step, self._kernel.K)
 
     def compute(self, t: float, x: np.ndarray, u_prev: float):
         if self.whole:
             return -(self.K @ x)
         return -float(self.K @ x)
+
+    def compiled_kernel(self):
+        """The law's gain (``tsfnn.controllers.law_kernels.Gain``) when ``compute`` is its compiled step, else None."""
+        return self._kernel if self._kernel is not None and self.compute is self._bound else None
 
 
 def build(config: Config, plant, control_period: float) -> LQRController:

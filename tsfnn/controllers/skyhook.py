@@ -47,7 +47,8 @@ from typing import ClassVar
 import numpy as np
 
 from ..configtools import require
-from .base import Controller
+from ..numba_switch import NUMBA
+from .base import RUN_PERIODS, Controller
 
 __all__ = ["Config", "SkyhookController", "build"]
 
@@ -66,9 +67,18 @@ class SkyhookController(Controller):
 
     def __init__(self, c_sky: float):
         self.c_sky = float(c_sky)
+        self._kernel = None
+        if NUMBA.wanted(RUN_PERIODS.get()):  # numba on for this run: the compiled loop may run it (law_kernels)
+            from . import law_kernels
+
+            self._kernel = law_kernels.skyhook(self.c_sky)
 
     def compute(self, t: float, x: np.ndarray, u_prev: float) -> float:
         return -self.c_sky * float(x[1])
+
+    def compiled_kernel(self):
+        """The law as a compiled kernel (``tsfnn.controllers.law_kernels.Skyhook``) when numba runs, else None."""
+        return self._kernel
 
 
 def build(config: Config, plant, control_period: float) -> SkyhookController:
