@@ -1,7 +1,7 @@
 """Batch throughput: cases per second on 1 and 2 workers for the paper scenario, and the 2-worker speed-up.
 
     python benchmarks/batch.py [--cases 16] [--engine local|ray]
-    python benchmarks/batch.py --whole-process [--cases 24] [--rounds 2]
+    python benchmarks/batch.py --whole-process [--cases 24] [--rounds 2] [--controller tsfnn] [--pack K]
 
 The cases are the paper scenario (experiments/paper.toml, the T-S FNN controller, 20 s) with ``sim.seed`` 0..N-1,
 so they cost the same and differ in id (``sim.seed`` does not change the paper scenario's physics). Each
@@ -13,7 +13,8 @@ batch first, the way a long batch pays it once. Target: speed-up >= 1.8 on 2 wor
 cases on one worker as a process of its own (Python start, imports, the forkserver and its warm-up, the result
 files) against a process of the bare loop doing the same steps (``import mujoco, numpy``, the model, N x the run's
 ``mj_step`` calls with the road joint written before each, nothing else). The two alternate, ``--rounds`` times
-each; the ratio is best over best. Target: within 1.6x.
+each; the ratio is best over best. Targets: the cases in packs (the default), <= 0.7x for the T-S FNN and <= 0.35x
+for passive, skyhook or LQR (``--controller``); each case alone (``--pack 1``), within 1.6x.
 """
 
 from __future__ import annotations
@@ -31,13 +32,14 @@ sys.path.insert(0, str(ROOT))
 from tsfnn.batch import load_sweep, run_batch  # noqa: E402
 
 
-def _sweep_file(folder: Path, seeds: range, tag: str) -> Path:
+def _sweep_file(folder: Path, seeds: range, tag: str, controller: str = "tsfnn") -> Path:
     # Seeds of their own per batch: distinct case ids (nothing is skipped), the same cost.
     path = folder / f"bench_{tag}.toml"
     path.write_text(
         f'base = "{(ROOT / "experiments" / "paper.toml").as_posix()}"\n'
         f"seeds = {list(seeds)}\n"
         f'seed_keys = ["sim.seed"]\n'
+        f'[[cases]]\n"controller.type" = "{controller}"\n'
     )
     return path
 
@@ -66,7 +68,7 @@ for _ in range(cases):
 """
 
 
-def _whole_process(cases: int, rounds: int) -> None:
+def _whole_process(cases: int, rounds: int, controller: str, pack: int | None) -> None:
     import subprocess
 
     from tsfnn.config import load_experiment
@@ -78,13 +80,14 @@ def _whole_process(cases: int, rounds: int) -> None:
     model = ROOT / "models" / "quarter_car.xml"
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p))
     print(
-        f"whole process, paper scenario ({paper.sim.duration:g} s, {n} steps per case), {cases} cases, 1 worker, "
-        f"{rounds} alternating rounds; load average {os.getloadavg()[0]:.2f} before"
+        f"whole process, paper scenario ({paper.sim.duration:g} s, {n} steps per case), {cases} cases of {controller}, "
+        f"1 worker, --pack {pack or 'default'}, {rounds} alternating rounds; load average {os.getloadavg()[0]:.2f} before"
     )
     batch_s, bare_s = [], []
     with tempfile.TemporaryDirectory(prefix="tsfnn-bench-") as tmp:
         tmp = Path(tmp)
-        sweep = _sweep_file(tmp, range(cases), "whole")
+        sweep = _sweep_file(tmp, range(cases), "whole", controller)
+        packing = [] if pack is None else ["--pack", str(pack)]
         for i in range(rounds):
             t0 = time.perf_counter()
             subprocess.run([sys.executable, "-c", _BARE_PROCESS, str(model), str(cases), str(n)], check=True, env=env)
@@ -93,16 +96,20 @@ def _whole_process(cases: int, rounds: int) -> None:
             t0 = time.perf_counter()
             subprocess.run(
                 [sys.executable, "-m", "tsfnn.cli", "batch", str(sweep), "--out", str(out), "--workers", "1"]
-                + ["--quiet"],
+                + ["--quiet"]
+                + packing,
                 check=True,
                 env=env,
             )
             batch_s.append(time.perf_counter() - t0)
             print(f"  round {i + 1}: bare process {bare_s[-1]:.2f} s, tsfnn batch {batch_s[-1]:.2f} s")
     ratio = min(batch_s) / min(bare_s)
+    target = 0.7 if controller == "tsfnn" else 0.35  # with packs (1 case a model: 1.6)
+    if pack == 1:
+        target = 1.6
     print(
         f"tsfnn batch {min(batch_s):.2f} s / bare process {min(bare_s):.2f} s = {ratio:.2f} "
-        f"(target <= 1.6: {'met' if ratio <= 1.6 else 'NOT met'}); load average {os.getloadavg()[0]:.2f} after"
+        f"(target <= {target}: {'met' if ratio <= target else 'NOT met'}); load average {os.getloadavg()[0]:.2f} after"
     )
 
 
@@ -112,9 +119,11 @@ def main() -> int:
     p.add_argument("--engine", choices=("local", "ray"), default="local")
     p.add_argument("--whole-process", action="store_true", help="tsfnn batch as a process vs a bare-loop process")
     p.add_argument("--rounds", type=int, default=2, help="--whole-process: alternating rounds (best of each)")
+    p.add_argument("--controller", default="tsfnn", help="--whole-process: the cases' controller.type")
+    p.add_argument("--pack", type=int, default=None, help="--whole-process: tsfnn batch --pack K (default its own)")
     args = p.parse_args()
     if args.whole_process:
-        _whole_process(args.cases or 24, args.rounds)
+        _whole_process(args.cases or 24, args.rounds, args.controller, args.pack)
         return 0
     args.cases = args.cases or 16
     print(

@@ -225,7 +225,7 @@ def test_what_cannot_share_a_pack_is_refused_by_name():
         SimulationPack([Simulation(a), Simulation(longer)])
     lag = load_experiment("experiments/paper.toml", ["sim.duration=1.0", "actuator.time_constant=0.01"])
     assert pack_key(lag) is None  # the non-ideal plant runs alone
-    with pytest.raises(ValueError, match="case 1: its run is not in the compiled loop"):
+    with pytest.raises(ValueError, match="case 1: its plant is not the ideal one"):
         SimulationPack([Simulation(a), Simulation(lag)])
     half = load_experiment("experiments/half_car.toml", ["sim.duration=1.0", "controller.type=tsfnn"])
     assert pack_key(half) != pack_key(a)
@@ -281,7 +281,7 @@ class Packed:
 def _packed_sweep(tmp_path, cases, extra: str = ""):
     (tmp_path / "packed.py").write_text(PACKED)
     (tmp_path / "base.toml").write_text(
-        f'[sim]\nduration = 0.4\ninitial_state = [0.02, 0.02, 0.02, 0.02]\n[[faults]]\ntime = 0.2\nK_a_factor = 50.0\n'
+        f"[sim]\nduration = 0.4\ninitial_state = [0.02, 0.02, 0.02, 0.02]\n[[faults]]\ntime = 0.2\nK_a_factor = 50.0\n"
         f'[controller]\ntype = "packed:Packed"\nfolder = "{tmp_path}"\n'
     )
     body = 'base = "base.toml"\n' + extra + "\n"

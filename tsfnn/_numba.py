@@ -47,6 +47,7 @@ import glob
 import os
 import sys
 import time
+import warnings
 from collections import namedtuple
 from contextlib import contextmanager
 
@@ -54,6 +55,11 @@ _IMPORT_T0 = time.perf_counter()
 
 import numba  # noqa: E402
 import numpy as np  # noqa: E402
+
+# The loop's call of a Python controller (PyCompute) holds the GIL, as the whole loop does: not a concern here.
+warnings.filterwarnings(
+    "ignore", message="Code running in object mode won't allow parallel execution", category=numba.NumbaWarning
+)
 from numba.extending import overload  # noqa: E402
 
 # --------------------------------------------------------------------------------------------- a vehicle's corners
@@ -166,6 +172,15 @@ def commands(kern, t, x, u_prev, u_cmd):
 
 @overload(commands, jit_options={"nogil": True})
 def _commands(kern, t, x, u_prev, u_cmd):
+    if getattr(kern, "instance_class", None) is PyCompute:
+
+        def python(kern, t, x, u_prev, u_cmd):
+            with numba.objmode(raised="int64"):
+                raised = _python_commands(kern.slot[0], t, x, u_prev, u_cmd, kern.sig)
+            kern.st[0] = raised
+
+        return python
+
     if getattr(kern, "instance_class", None) is Corners:
 
         def corners(kern, t, x, u_prev, u_cmd):
@@ -187,20 +202,64 @@ def _commands(kern, t, x, u_prev, u_cmd):
     return one
 
 
+# --------------------------------------------------------------------------------------------- Python controllers
+
+#: A controller whose ``compute`` is Python, called from the compiled loop (a case of a pack: ``tsfnn.pack``):
+#: slot (1,) its call's key in the calls registered with :func:`python_slot`; st (1,) 1 after its call raised (the
+#: exception is the call's to report), else 0; sig its signals, written by the call.
+PyCompute = namedtuple("PyCompute", "slot st sig")
+
+#: slot -> call(t, x, u_prev, u_cmd, sig) -> 0, or 1 when it raised: the Python controllers of the packs in flight
+_PYTHON_CALLS: dict[int, object] = {}
+_NEXT_SLOT = [0]
+
+
+def python_slot(call, n_sig: int) -> PyCompute:
+    """The :class:`PyCompute` kernel of ``call(t, x, u_prev, u_cmd, sig) -> int`` (the command into ``u_cmd``, the
+    signals into ``sig``; 1 when the controller raised); :func:`release` it when its run ends."""
+    slot = _NEXT_SLOT[0]
+    _NEXT_SLOT[0] += 1
+    _PYTHON_CALLS[slot] = call
+    return PyCompute(np.array([slot], dtype=np.int64), np.zeros(1), np.zeros(n_sig))
+
+
+def release(kern: PyCompute) -> None:
+    """Forget the call of a :class:`PyCompute` kernel (its run has ended)."""
+    _PYTHON_CALLS.pop(int(kern.slot[0]), None)
+
+
+def _python_commands(slot, t, x, u_prev, u_cmd, sig) -> int:
+    return _PYTHON_CALLS[int(slot)](t, x, u_prev, u_cmd, sig)
+
+
+def raised(kern) -> bool:
+    """Whether the last control step of ``kern`` raised (a :class:`PyCompute` kernel's Python controller); False for
+    every compiled kind. Compiled code only."""
+    raise TypeError("raised is called from compiled code only")
+
+
+@overload(raised, jit_options={"nogil": True})
+def _raised(kern):
+    if getattr(kern, "instance_class", None) is PyCompute:
+        return lambda kern: kern.st[0] != 0.0
+    return lambda kern: False
+
+
 # --------------------------------------------------------------------------------------------- the loop
 
-#: Return codes of :func:`closed_loop` (why a case, or the pack, stopped before k1).
-DONE, STATE_LIMIT, NAN_COMMAND, BAD_QACC = 0, 1, 2, 3
+#: Return codes of :func:`closed_loop` (why a case, or the pack, stopped); RAISED: a Python controller's call raised
+#: (:class:`PyCompute`); PAUSED: a case its caller does not step now, held where it is.
+DONE, STATE_LIMIT, NAN_COMMAND, BAD_QACC, RAISED, PAUSED = 0, 1, 2, 3, 4, 5
 
 #: MuJoCo's side of the loop for one case: the struct addresses and live views of its arrays (shared by the cases of
 #: a pack), and the case's indices: state entry x[pos_x[j]] = qpos[pos_i[j]] and x[vel_x[j]] = qvel[vel_i[j]]; the
 #: road joints ir (qpos), irv (qvel), one per wheel; act the actuators (ctrl), one per input; acc the sensordata
 #: addresses of the accelerations logged. qpos0 is the model's reference position (the static equilibrium), where a
-#: stopped case of a pack is held.
+#: stopped case of a pack is held; hold_q (pos_i, then ir) and hold_v (vel_i, then irv) where a held case is kept.
 MjView = namedtuple(
     "MjView",
     "model_address data_address qpos qvel ctrl sensordata qpos0 warning_number i_badqacc "
-    "pos_i pos_x vel_i vel_x ir irv act acc",
+    "pos_i pos_x vel_i vel_x ir irv act acc hold_q hold_v",
 )
 #: A case's time base, road (n, n_wheels) and logs (rows of the trajectory: x_log (n, n_x), acc_log (n, n_acc),
 #: u_cmd_log and u_log (n, n_act), sig_log (n, n_sig)) and the loop's constants.
@@ -211,36 +270,66 @@ _mj_step = numba.types.ExternalFunction("mj_step", numba.types.void(numba.types.
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _hold(mj):
-    """A stopped case of a pack: its bodies at the static equilibrium, at rest, its forces 0, every row (its trees are
-    its own: the other cases' rows do not change)."""
-    for j in range(mj.pos_i.size):
-        mj.qpos[mj.pos_i[j]] = mj.qpos0[mj.pos_i[j]]
-    for j in range(mj.vel_i.size):
-        mj.qvel[mj.vel_i[j]] = 0.0
+    """A case of a pack that is not stepped now: its joints put back where :func:`_save` or :func:`_rest` left
+    them, every row and after the last (its trees are its own: the other cases' rows do not change)."""
+    n_p, n_v = mj.pos_i.size, mj.vel_i.size
+    for j in range(n_p):
+        mj.qpos[mj.pos_i[j]] = mj.hold_q[j]
+    for j in range(n_v):
+        mj.qvel[mj.vel_i[j]] = mj.hold_v[j]
     for j in range(mj.ir.size):
-        mj.qpos[mj.ir[j]] = mj.qpos0[mj.ir[j]]
-        mj.qvel[mj.irv[j]] = 0.0
-    for i in range(mj.act.size):
-        mj.ctrl[mj.act[i]] = 0.0
+        mj.qpos[mj.ir[j]] = mj.hold_q[n_p + j]
+        mj.qvel[mj.irv[j]] = mj.hold_v[n_v + j]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _save(mj):
+    """Hold a paused case where it is (a vector environment's episode waiting for its first step)."""
+    n_p, n_v = mj.pos_i.size, mj.vel_i.size
+    for j in range(n_p):
+        mj.hold_q[j] = mj.qpos[mj.pos_i[j]]
+    for j in range(n_v):
+        mj.hold_v[j] = mj.qvel[mj.vel_i[j]]
+    for j in range(mj.ir.size):
+        mj.hold_q[n_p + j] = mj.qpos[mj.ir[j]]
+        mj.hold_v[n_v + j] = mj.qvel[mj.irv[j]]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _rest(mj):
+    """Hold a stopped case at the static equilibrium (qpos0), at rest: whatever state it stopped at."""
+    n_p, n_v = mj.pos_i.size, mj.vel_i.size
+    for j in range(n_p):
+        mj.hold_q[j] = mj.qpos0[mj.pos_i[j]]
+    for j in range(n_v):
+        mj.hold_v[j] = 0.0
+    for j in range(mj.ir.size):
+        mj.hold_q[n_p + j] = mj.qpos0[mj.ir[j]]
+        mj.hold_v[n_v + j] = 0.0
 
 
 @numba.njit(cache=True)
-def _closed_loop(mjs, kerns, logss, k0, k1, xs, states, stops):
-    """Rows k0 .. k1 - 1 of the cases of one MuJoCo model (a pack; a run is the pack of one), one ``mj_step`` a row.
+def _closed_loop(mjs, kerns, logss, n, rows, xs, states, stops):
+    """``n`` rows of the cases of one MuJoCo model (a pack; a run is the pack of one), one ``mj_step`` a row.
 
-    Per case c (``mjs[c]``, ``kerns[c]``, ``logss[c]``): ``states[c]`` = (u_prev, u, u_cmd) per actuator (n_act
-    each), carried between calls, then the plant's state x at the row reached (what ``plant.state()`` reads);
-    ``xs[c]`` the controller's x at the last control row; ``stops[c]`` = (code, row): (DONE, 0) while it runs, else
-    why and at which row it stopped, after which it is held at rest (:func:`_hold`) and no longer logged. Returns
-    (first row not done, code): DONE, or BAD_QACC when MuJoCo's instability warning is seen on a control row (MuJoCo
-    has then reset the whole model: every case of the pack stops there).
+    Per case c (``mjs[c]``, ``kerns[c]``, ``logss[c]``): ``rows[c]`` the row it is at (each case its own: a vector
+    environment's episodes restart apart), advanced in place; ``states[c]`` = (u_prev, u, u_cmd) per actuator
+    (n_act each), carried between calls, then the plant's state x at the row reached (what ``plant.state()``
+    reads); ``xs[c]`` the controller's x at the last control row; ``stops[c]`` = (code, row): (DONE, 0) while it
+    runs, else why and at which row it stopped, after which it is held at rest (:func:`_rest`) and no longer
+    logged; PAUSED (set by the caller): not stepped by this call, held where it is (:func:`_save`). Every running
+    case must have ``n`` rows left.
+    Returns DONE, or BAD_QACC when MuJoCo's instability warning is seen on a control row (MuJoCo has then reset the
+    whole model: every case of the pack stops there).
     """
     n_cases = len(mjs)
     mj0 = mjs[0]
-    xk = np.empty(xs.shape[1])  # a case's state at row k
+    xk = np.empty(xs.shape[1])  # a case's state at its row
     code = DONE
-    k = k0
-    while k < k1:
+    for c in range(n_cases):
+        if stops[c, 0] == PAUSED:
+            _save(mjs[c])
+    for _ in range(n):
         running = 0
         control = False
         for c in range(n_cases):
@@ -248,6 +337,7 @@ def _closed_loop(mjs, kerns, logss, k0, k1, xs, states, stops):
             if stops[c, 0] != DONE:
                 _hold(mj)
                 continue
+            k = rows[c]
             qpos, qvel, ctrl = mj.qpos, mj.qvel, mj.ctrl
             pos_i, pos_x, vel_i, vel_x, ir, irv, act = mj.pos_i, mj.pos_x, mj.vel_i, mj.vel_x, mj.ir, mj.irv, mj.act
             x, state = xs[c], states[c]
@@ -283,7 +373,9 @@ def _closed_loop(mjs, kerns, logss, k0, k1, xs, states, stops):
                     v = u_cmd[i]
                     u[i] = u_max if v > u_max else (-u_max if v < -u_max else v)
                     nan = nan or u[i] != u[i]
-                if nan:
+                if raised(kerns[c]):
+                    stop = RAISED
+                elif nan:
                     stop = NAN_COMMAND
                 else:
                     for i in range(n_act):
@@ -302,6 +394,7 @@ def _closed_loop(mjs, kerns, logss, k0, k1, xs, states, stops):
                 for j in range(n_x):
                     x_reached[j] = xk[j]
                 if n_cases > 1:  # a run alone stops here; its plant keeps the state it stopped at
+                    _rest(mj)
                     _hold(mj)
                 continue
             x_log = logs.x_log
@@ -316,11 +409,13 @@ def _closed_loop(mjs, kerns, logss, k0, k1, xs, states, stops):
         _mj_step(mj0.model_address, mj0.data_address)
         for c in range(n_cases):
             if stops[c, 0] == DONE:
-                mj, acc_log = mjs[c], logss[c].acc_log
+                mj, acc_log, k = mjs[c], logss[c].acc_log, rows[c]
                 for j in range(mj.acc.size):
                     acc_log[k, j] = mj.sensordata[mj.acc[j]]
-        k += 1
+                rows[c] = k + 1
     for c in range(n_cases):
+        if stops[c, 0] != DONE and n_cases > 1:  # after the last step too
+            _hold(mjs[c])
         if stops[c, 0] == DONE:
             mj, state = mjs[c], states[c]
             x_reached = state[3 * mj.act.size :]
@@ -328,7 +423,7 @@ def _closed_loop(mjs, kerns, logss, k0, k1, xs, states, stops):
                 x_reached[mj.pos_x[j]] = mj.qpos[mj.pos_i[j]]
             for j in range(mj.vel_i.size):
                 x_reached[mj.vel_x[j]] = mj.qvel[mj.vel_i[j]]
-    return k, code
+    return code
 
 
 class _Binding:
@@ -374,14 +469,16 @@ _closed_loop_per_process = numba.njit(cache=False)(_closed_loop.py_func)
 
 
 def closed_loop(kern):
-    """The compiled loop ``run(mj, kern, logs, k0, k1, x, state) -> (k, code)`` for kernels like ``kern`` (the disk-
-    cached one for tsfnn's own kinds, a per-process one for a kind registered from outside), or None when ``mj_step``
-    cannot be bound here (``loop_unavailable()`` says why)."""
+    """The compiled loop ``run(mjs, kerns, logs, n, rows, xs, states, stops) -> code`` for kernels like ``kern``
+    (the disk-cached one for tsfnn's own kinds and :class:`PyCompute`, a per-process one for a kind registered from
+    outside), or None when ``mj_step`` cannot be bound here (``loop_unavailable()`` says why)."""
     if not _BINDING.tried:
         _bind_mj_step()
     if not _BINDING.ok:
         return None
     inner = kern.kernels[0] if type(kern) is Corners else kern
+    if type(inner) is PyCompute:  # tsfnn's own: a Python controller called from the loop
+        return _closed_loop
     return _closed_loop if _KINDS[type(inner)].own else _closed_loop_per_process
 
 
@@ -409,6 +506,7 @@ def mj_view(model, data, state_adr, road_adr, acc, act) -> MjView:
     sa = np.asarray(state_adr, dtype=np.int64)
     pos_x, vel_x = np.flatnonzero(sa < model.nq), np.flatnonzero(sa >= model.nq)
     joints = lambda adr, size: np.atleast_1d(np.arange(size)[adr]).astype(np.int64)  # noqa: E731
+    n_road = joints(road_adr[0], model.nq).size
     return MjView(
         model._address,
         data._address,
@@ -427,6 +525,8 @@ def mj_view(model, data, state_adr, road_adr, acc, act) -> MjView:
         joints(road_adr[1], model.nv),
         np.atleast_1d(np.asarray(act, dtype=np.int64)),
         np.atleast_1d(np.asarray(acc, dtype=np.int64)),
+        np.zeros(pos_x.size + n_road),
+        np.zeros(vel_x.size + n_road),
     )
 
 

@@ -192,13 +192,9 @@ def case_addresses(pack: Pack, case: int, single: mujoco.MjModel):
 def pack_key(config) -> tuple | None:
     """What the cases of one pack share, read off an experiment's config (before anything is built): equal keys may
     share a pack; None for a case that runs alone (a non-ideal plant: the compiled loop runs the ideal one)."""
-    ideal = (
-        config.actuator.ideal
-        and not config.sensors.active
-        and config.tire.model == "tendon"
-        and config.suspension.travel_limit is None
-    )
-    if not ideal:
+    from .sim import ideal_plant
+
+    if not ideal_plant(config):
         return None
     s, c = config.sim, config.controller
     vehicle = config.vehicle.type if config.vehicle is not None else "quarter_car"
@@ -221,52 +217,107 @@ class SimulationPack:
         if not sims:
             raise ValueError("a pack needs at least one simulation")
         s0 = sims[0]
-        kerns = []
-        for i, s in enumerate(sims):
-            kern = sim_module._CompiledChunks.kernel(s) if s.compiled else None
-            if kern is None:
-                raise ValueError(f"case {i}: its run is not in the compiled loop (a controller kernel, numba, ideal)")
-            for what in ("n_rows", "every"):
-                if getattr(s, what) != getattr(s0, what):
-                    raise ValueError(f"case {i}: its {what} differs from case 0's; a pack steps its cases together")
-            if type(s.plant) is not type(s0.plant) or s.plant.model_path != s0.plant.model_path:
-                raise ValueError(f"case {i}: its plant differs from case 0's (the vehicle, its model file)")
-            kerns.append(kern)
         self.sims = sims
+        kerns, self.calls = [], []
+        for i, s in enumerate(sims):
+            self._check(i, s, s0)
+            kern, call = self._kernel(i, s)
+            kerns.append(kern)
+            self.calls.append(call)
         self.pack = pack = pack_models(s0.plant.model_path, [s.plant.model for s in sims])
-        self.data = data = mujoco.MjData(pack.model)
-        views = []
+        self.data = mujoco.MjData(pack.model)
+        self._maps = [case_addresses(pack, c, s.plant.model) for c, s in enumerate(sims)]
         from . import _numba
 
+        self.codes = _numba
+        views = []
         for c, s in enumerate(sims):
-            qpos, dof, sensors, actuators = case_addresses(pack, c, s.plant.model)
-            data.qpos[qpos] = s.plant.data.qpos  # the state the run starts from (its plant's reset)
-            data.qvel[dof] = s.plant.data.qvel
+            self._start(c, s)
+            qpos, dof, sensors, actuators = self._maps[c]
             p, nq = s.plant, s.plant.model.nq
             state = [qpos[a] if a < nq else pack.model.nq + dof[a - nq] for a in p.state_adr]
             road = (qpos[np.arange(nq)[p.road_adr[0]]], dof[np.arange(p.model.nv)[p.road_adr[1]]])
-            views.append(
-                _numba.mj_view(
-                    pack.model,
-                    data,
-                    state,
-                    road,
-                    sensors[np.asarray(p.acceleration_sel)],
-                    actuators[: len(p.input_names)],
-                )
-            )
+            acc, act = sensors[np.asarray(p.acceleration_sel)], actuators[: len(p.input_names)]
+            views.append(_numba.mj_view(pack.model, self.data, state, road, acc, act))
         import numba
 
         kinds = {numba.typeof(k) for k in kerns}
         if len(kinds) > 1:
+            self.close()
             raise ValueError(f"the cases' kernels differ in kind or shape ({len(kinds)} types); a pack holds one")
-        self._loop = sim_module._CompiledChunks(list(zip(sims, kerns, views)))
+        self._kind = kinds.pop()
+        self._loop = sim_module._CompiledChunks(list(zip(sims, kerns, views)), self.calls, lists=True)
         for c, s in enumerate(sims):
             s._impl = _Member(self._loop, c)
         self.k = 0
 
+    def _check(self, i: int, s, s0) -> None:
+        for what in ("n_rows", "every"):
+            if getattr(s, what) != getattr(s0, what):
+                self.close()
+                raise ValueError(f"case {i}: its {what} differs from case 0's; a pack steps its cases together")
+        if type(s.plant) is not type(s0.plant) or s.plant.model_path != s0.plant.model_path:
+            self.close()
+            raise ValueError(f"case {i}: its plant differs from case 0's (the vehicle, its model file)")
+
+    def _kernel(self, i: int, s):
+        """(the kernel the loop runs for simulation ``s``, its PythonCall or None)."""
+        from . import sim as sim_module
+
+        kern = sim_module._CompiledChunks.kernel(s) if s.compiled else None
+        call = None
+        if kern is None and s.ideal and _numba_on():  # a Python controller: called from the loop
+            call = sim_module.PythonCall(s)
+            kern = call.kernel
+        if kern is None:
+            self.close()
+            raise ValueError(f"case {i}: its plant is not the ideal one (or numba is off): it runs alone")
+        return kern, call
+
+    def _start(self, c: int, s, write: bool = False) -> None:
+        """The state case ``c``'s run starts from (its plant's reset) into the pack, and with ``write`` its numbers
+        (the model's constants then computed again, on a data of their own: the cases' states stay)."""
+        qpos, dof, _, _ = self._maps[c]
+        if write:
+            self.pack.write(c, s.plant.model)
+            mujoco.mj_setConst(self.pack.model, mujoco.MjData(self.pack.model))
+        self.data.qpos[qpos] = s.plant.data.qpos
+        self.data.qvel[dof] = s.plant.data.qvel
+
+    def replace(self, case: int, sim) -> None:
+        """Put ``sim`` (built, not stepped) in case ``case``'s place: a vector environment's next episode. It must
+        be what the case's was (the same vehicle and model file, rows, control period, kernel kind and shape);
+        ValueError otherwise, the pack unchanged. The simulation it replaces is the caller's to close."""
+        import numba
+
+        self._check(case, sim, self.sims[0] if case else self.sims[-1])
+        kern, call = self._kernel(case, sim)
+        if numba.typeof(kern) != self._kind:
+            if call is not None:
+                call.release()
+            raise ValueError(f"case {case}: its kernel differs in kind or shape from the pack's")
+        old = self.calls[case]
+        if old is not None:
+            old.release()
+        self.calls[case] = self._loop.calls[case] = call
+        self.sims[case] = self._loop.sims[case] = sim
+        self._start(case, sim, write=True)
+        loop = self._loop
+        loop.kerns[case] = kern
+        loop.logs[case] = loop.logs_of(sim)
+        loop.states[case] = 0.0
+        loop.stops[case] = 0
+        sim._impl = _Member(loop, case)
+
     def __len__(self) -> int:
         return len(self.sims)
+
+    def close(self) -> None:
+        """Forget the Python controllers' calls (their cases' runs are over; the simulations close themselves)."""
+        for call in getattr(self, "calls", ()):
+            if call is not None:
+                call.release()
+        self.calls = []
 
     @property
     def done(self) -> bool:
@@ -275,34 +326,50 @@ class SimulationPack:
     def run_chunk(self, k1: int) -> int:
         """Rows from the pack's row reached to ``k1`` - 1 of every case still running (the faults due applied
         between chunks, per case); returns the row reached. Raises :class:`tsfnn.sim.PackReset` (see the module)."""
+        k1 = min(int(k1), self.sims[0].n_rows)
+        while self.k < k1:
+            n = self.step({c: k1 - self.k for c, s in enumerate(self.sims) if not s.done})
+            if n == 0:
+                self.k = k1
+                break
+            self.k += n
+        return self.k
+
+    def step(self, rows: dict[int, int]) -> int:
+        """Advance each case ``c`` of ``rows`` by ``rows[c]`` rows at most, from its own row (the cases at their
+        own rows: a vector environment's episodes), all of them by one number of rows, the fewest any of them
+        takes before its next fault: each case then is at its row plus that, or stopped (its ``divergence``).
+        The other cases do not move (held where they are). Returns the number of rows stepped."""
         from .sim import _compile_time
 
-        k1 = min(int(k1), self.sims[0].n_rows)
         loop, stops = self._loop, self._loop.stops
-        while self.k < k1:
-            running = [c for c, s in enumerate(self.sims) if not s.done]
-            if not running:
-                break
-            t0, compile0 = time.perf_counter(), _compile_time()
-            k = self.k
-            end = k1
-            for c in running:
-                s = self.sims[c]
-                if s.apply_faults(k):
-                    self.pack.write(c, s.plant.model)
-                end = s.chunk_end(end)
-            self.k = loop.run_pack(k, end)
-            for c in running:
-                s = self.sims[c]
-                stop, row = (int(v) for v in stops[c])
-                if stop:
-                    s.k, s.divergence = row, loop.divergence(c, row, stop)
-                else:
-                    s.k = self.k
-            share = (time.perf_counter() - t0 - (_compile_time() - compile0)) / len(running)
-            for c in running:
-                self.sims[c]._wall_s += share
-        return self.k
+        running = [c for c in rows if not self.sims[c].done]
+        if not running:
+            return 0
+        t0, compile0 = time.perf_counter(), _compile_time()
+        n = None
+        for c in running:
+            s = self.sims[c]
+            if s.apply_faults(s.k):
+                self.pack.write(c, s.plant.model)
+            end = s.chunk_end(s.k + rows[c]) - s.k
+            n = end if n is None else min(n, end)
+        for c, s in enumerate(self.sims):  # the cases not stepped now are held where they are
+            if s.divergence is None:
+                stops[c, 0] = self.codes.DONE if c in running else self.codes.PAUSED
+            loop.rows[c] = s.k
+        loop.run_pack(n)
+        for c in running:
+            s = self.sims[c]
+            stop, row = (int(v) for v in stops[c])
+            if stop:
+                s.k, s.divergence = row, loop.divergence(c, row, stop)
+            else:
+                s.k = int(loop.rows[c])
+        share = (time.perf_counter() - t0 - (_compile_time() - compile0)) / len(running)
+        for c in running:
+            self.sims[c]._wall_s += share
+        return n
 
     def run(self, progress: Callable[[float], None] | None = None) -> None:
         """Every row of every case (or up to its stop); ``progress`` as :meth:`tsfnn.sim.Simulation.run`'s."""
@@ -334,6 +401,12 @@ class _Member:
         raise RuntimeError("a case of a pack is stepped by its SimulationPack (run_chunk), not alone")
 
 
+def _numba_on() -> bool:
+    from .numba_switch import NUMBA
+
+    return NUMBA.enabled
+
+
 def simulate_pack(configs: Sequence, progress: Callable[[float], None] | None = None) -> list:
     """The trajectories of ``configs`` (experiments that share a pack: :func:`pack_key`), stepped in one MuJoCo
     model; each is :func:`tsfnn.simulate`'s, bit for bit. After MuJoCo's instability warning in the pack
@@ -353,6 +426,8 @@ def simulate_pack(configs: Sequence, progress: Callable[[float], None] | None = 
                 return [s.trajectory() for s in sims]
             except PackReset:
                 pass
+            finally:
+                pack.close()
     finally:
         for s in sims:
             s.close()

@@ -218,12 +218,7 @@ class Simulation:
         self.divergence: Divergence | None = None
         self._coef_from = [(0, plant.coefficient_vector())]  # (first row, coefficients in force from there)
         self._logs = _Logs(n, len(self.signal_names), plant)
-        ideal = (
-            config.actuator.ideal
-            and not config.sensors.active
-            and config.tire.model == "tendon"
-            and config.suspension.travel_limit is None
-        )
+        self.ideal = ideal = ideal_plant(config)  #: packs take it (tsfnn.pack)
         self._impl = _CompiledChunks.for_simulation(self) if ideal else None
         if self._impl is None:
             self._impl = _PythonChunks(self, ideal)
@@ -406,6 +401,17 @@ def simulate(
     finally:
         sim.close()
     return sim.trajectory()
+
+
+def ideal_plant(config: ExperimentConfig) -> bool:
+    """Whether the experiment's plant is the ideal one (no ``[actuator]`` dynamics, ``[sensors]``, contact or rolling
+    tire, bump stops): the plant the compiled loop runs."""
+    return (
+        config.actuator.ideal
+        and not config.sensors.active
+        and config.tire.model == "tendon"
+        and config.suspension.travel_limit is None
+    )
 
 
 def passive_passes_limit(config: ExperimentConfig, time_s: float, margin_s: float = 0.5) -> float | None:
@@ -732,7 +738,8 @@ class _CompiledChunks:
     returns the kernel's arrays, of any kind that :func:`tsfnn._numba.control_step` knows).
 
     The loop steps the cases of one MuJoCo model (:mod:`tsfnn.pack`): ``cases`` are (simulation, kernel, view) of
-    each, its logs the simulation's own; a run alone is the pack of one (:meth:`for_simulation`)."""
+    each, its logs the simulation's own, and ``calls`` the :class:`PythonCall` of a case whose kernel is its Python
+    controller's call (else None); a run alone is the pack of one (:meth:`for_simulation`)."""
 
     @staticmethod
     def kernel(sim: Simulation):
@@ -766,40 +773,28 @@ class _CompiledChunks:
         view = _numba.mj_view(p.model, p.data, p.state_adr, p.road_adr, p.acceleration_sel, range(len(p.input_names)))
         return cls([(sim, kern, view)])
 
-    def __init__(self, cases):
+    def __init__(self, cases, calls=None, lists: bool = False):
         from numba.typed import List
 
         from . import _numba
 
         sims, kerns, views = zip(*cases)
-        self.sims, self.codes = sims, _numba
+        self.sims, self.codes = list(sims), _numba
+        self.calls = list(calls) if calls is not None else [None] * len(sims)  # PythonCall: its error, read here
         plant0 = sims[0].plant
         n_act, n_x = len(plant0.input_names), len(plant0.state_adr)
-        rows = lambda a: a.reshape(len(a), -1)  # noqa: E731 (the quarter car's (n,) columns as (n, 1) views)
-        logs = [
-            _numba.Logs(
-                sim.t,
-                rows(sim.z_r),
-                rows(sim.dz_r),
-                sim._logs.x,
-                rows(sim._logs.acc),
-                rows(sim._logs.u_cmd),
-                rows(sim._logs.u),
-                sim._logs.sig,
-                sim.every,
-                float(sim.plant.config.u_max),
-                float(sim.config.sim.divergence_limit),
-            )
-            for sim in sims
-        ]
-        # one numba type for every case (a TypingError when they differ: the cases cannot share a loop)
-        self.mjs, self.kerns, self.logs = List(views), List(kerns), List(logs)
+        logs = [self.logs_of(sim) for sim in sims]
+        # one numba type for every case (tsfnn.pack checks): a run alone passes tuples of one, a pack typed lists
+        # (whose first use in a process costs about a second, a tuple's length is its type: one compile per K)
+        group = List if lists else tuple
+        self.mjs, self.kerns, self.logs = group(views), group(kerns), group(logs)
         self.xs = np.empty((len(sims), n_x))
         # u_prev, u, u_cmd per actuator, carried between chunks, then the plant's x at the row reached, per case
         self.states = np.zeros((len(sims), 3 * n_act + n_x))
         self.x_reached = self.states[:, 3 * n_act :]
+        self.rows = np.zeros(len(sims), dtype=np.int64)  # the row each case is at
         self.stops = np.zeros((len(sims), 2), dtype=np.int64)  # (code, row) of each case: (DONE, 0) while it runs
-        args = (self.mjs, self.kerns, self.logs, 0, 0, self.xs, self.states, self.stops)
+        args = (self.mjs, self.kerns, self.logs, 0, self.rows, self.xs, self.states, self.stops)
         run = _numba.closed_loop(kerns[0])
         # compile (or load) the loop for this kernel's kind now, with an empty chunk: not counted as simulation time
         with _numba.compiling(run, *args):
@@ -807,25 +802,46 @@ class _CompiledChunks:
         # always these arrays: the call skips numba's typing of them (an environment's chunk is two rows)
         self.run_rows = _numba.entry_point(run, *args)
 
+    @staticmethod
+    def logs_of(sim: Simulation):
+        """The loop's view of ``sim``'s time base, road and logs (tsfnn._numba.Logs)."""
+        from . import _numba
+
+        rows = lambda a: a.reshape(len(a), -1)  # noqa: E731 (the quarter car's (n,) columns as (n, 1) views)
+        return _numba.Logs(
+            sim.t,
+            rows(sim.z_r),
+            rows(sim.dz_r),
+            sim._logs.x,
+            rows(sim._logs.acc),
+            rows(sim._logs.u_cmd),
+            rows(sim._logs.u),
+            sim._logs.sig,
+            sim.every,
+            float(sim.plant.config.u_max),
+            float(sim.config.sim.divergence_limit),
+        )
+
     def observation(self, k: int, case: int = 0) -> np.ndarray:
         return self.x_reached[case].copy()  # plant.state() at row k, the row reached, as the loop left it
 
     def run(self, k0: int, k1: int) -> tuple[int, Divergence | None]:
         """Rows k0 .. k1 - 1 of a run alone: (the row reached, its divergence or None)."""
-        k, code = self.run_rows(self.mjs, self.kerns, self.logs, k0, k1, self.xs, self.states, self.stops)
+        self.rows[0] = k0
+        code = self.run_rows(self.mjs, self.kerns, self.logs, k1 - k0, self.rows, self.xs, self.states, self.stops)
+        k = int(self.rows[0])
         if code == self.codes.BAD_QACC:
             return k, self.divergence(0, k, code)
         stop, row = self.stops[0]
         return (k, None) if stop == self.codes.DONE else (int(row), self.divergence(0, int(row), int(stop)))
 
-    def run_pack(self, k0: int, k1: int) -> int:
-        """Rows k0 .. k1 - 1 of every case not stopped (the pack's row reached); ``stops`` says which stopped where.
+    def run_pack(self, n: int) -> None:
+        """``n`` rows of every case not stopped (each from its ``rows``); ``stops`` says which stopped where.
         Raises :class:`PackReset` when MuJoCo reset the model (its instability warning): every case's rows from
         there are lost (run them alone)."""
-        k, code = self.run_rows(self.mjs, self.kerns, self.logs, k0, k1, self.xs, self.states, self.stops)
+        code = self.run_rows(self.mjs, self.kerns, self.logs, n, self.rows, self.xs, self.states, self.stops)
         if code == self.codes.BAD_QACC:
-            raise PackReset(f"MuJoCo's instability warning at t = {float(self.sims[0].t[k]):.6g} s")
-        return k
+            raise PackReset("MuJoCo's instability warning (it reset the model)")
 
     def divergence(self, case: int, k: int, code: int) -> Divergence:
         """The divergence of ``case`` stopped at row ``k`` with ``code`` (tsfnn._numba's return codes)."""
@@ -833,6 +849,8 @@ class _CompiledChunks:
         lim, t_k, names = sim.config.sim.divergence_limit, float(sim.t[k]), sim.plant.state_names
         if code == c.STATE_LIMIT:  # stopped before the control step: the state it reached
             return Divergence(t_k, tuple(self.x_reached[case].tolist()), _state_limit(lim), state_names=names)
+        if code == c.RAISED:  # its Python controller raised (PythonCall)
+            return _raised(self.calls[case].error, t_k, self.xs[case], names)
         reason = _NAN_COMMAND if code == c.NAN_COMMAND else _BAD_QACC
         return Divergence(t_k, tuple(float(v) for v in self.xs[case]), reason, state_names=names)
 
@@ -840,3 +858,40 @@ class _CompiledChunks:
 class PackReset(RuntimeError):
     """MuJoCo reset a pack's model (its instability warning, from one case's step): the pack's rows from there are
     not its cases' own; each case is run again alone."""
+
+
+class PythonCall:
+    """A Python controller called from the compiled loop, a case of a pack (:mod:`tsfnn.pack`): the Python loop's
+    control step (:class:`_PythonChunks`: ``compute`` with the contract's checks, then ``signals`` unless the
+    command is NaN) as the call of a :class:`tsfnn._numba.PyCompute` kernel (``kernel``), bit for bit the Python
+    loop's rows. What it raised is ``error`` (the loop stops its case: its divergence names it, as the Python loop's
+    does); a Ctrl-C goes on up. :meth:`release` when its run ends."""
+
+    def __init__(self, sim: Simulation):
+        from . import _numba
+
+        controller = sim.controller
+        self.compute, self.controller, self.type_name = controller.compute, controller, sim.ran.controller.TYPE
+        self.signals = getattr(controller, "signals", None) if sim.signal_names else None
+        self.n_act, self.n_sig = len(sim.plant.input_names), len(sim.signal_names)
+        self.error: BaseException | None = None
+        self.kernel = _numba.python_slot(self, self.n_sig)
+
+    def __call__(self, t, x, u_prev, u_cmd, sig) -> int:
+        try:
+            prev = float(u_prev[0]) if self.n_act == 1 else u_prev.copy()  # as the Python loop passes its u_prev
+            u = force(self.compute(float(t), x, prev), self.n_act, self.controller, self.type_name)
+            u_cmd[:] = u
+            if self.signals is not None and not np.isnan(u_cmd).any():
+                sig[:] = signal_values(self.signals, self.n_sig, self.controller, self.type_name)
+            return 0
+        except BaseException as err:  # noqa: BLE001 - its case stops with it, as in the Python loop
+            if from_signal(err):
+                raise
+            self.error = err
+            return 1
+
+    def release(self) -> None:
+        from . import _numba
+
+        _numba.release(self.kernel)
