@@ -53,7 +53,7 @@ def load_experiment(path: str | Path, overrides: Mapping[str, Any] | list[str] |
     else:
         pairs = parse_overrides(list(overrides))
     data = apply_overrides(read_toml(path), pairs)
-    return experiment_from_mapping(data, base_dirs=(path.parent, Path.cwd()))
+    return experiment_from_mapping(data, base_dirs=(path.parent, Path.cwd()), folder=path.parent)
 
 
 def simulate(

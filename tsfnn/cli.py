@@ -245,7 +245,13 @@ def _run_experiment(args, config, out: Path) -> int:
     finally:
         bar.close()
     metrics = write_run(
-        traj, config, out, record=not args.no_record, figures=not args.no_figures, overwrite=args.overwrite
+        traj,
+        config,
+        out,
+        record=not args.no_record,
+        figures=not args.no_figures,
+        overwrite=args.overwrite,
+        experiment=args.experiment,
     )
     if traj.divergence is not None:
         print(f"tsfnn: {traj.divergence.message()}; {len(traj)} rows kept in {out}", file=sys.stderr)

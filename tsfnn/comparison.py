@@ -143,19 +143,20 @@ def _config_events(config) -> list[tuple[float, str]]:
     return sorted(make_road(config.road).events() + [(f.time, fault_label(f.factors)) for f in config.faults])
 
 
-def folder_config(mapping: dict, prov: Any, base_dirs: tuple[Path, ...], trust: bool):
+def folder_config(mapping: dict, prov: Any, base_dirs: tuple[Path, ...], trust: bool, folder: Path | None = None):
     """The experiment of a run or batch folder's file (``config.resolved.toml``, a case file's ``config``).
 
     Without ``trust`` nothing it names is imported: a controller from outside tsfnn is kept as data (its type and
     parameters as written), since the folder may come from someone else and importing a module runs it. With
     ``trust`` the module is imported as a re-run would (from ``sys.path``, else ``base_dirs``, else the folder of
-    the recorded ``provenance.controller_module``) and the parameters are validated by it.
+    the recorded ``provenance.controller_module``, a relative one read from ``folder``, the folder of the file that
+    holds ``prov``) and the parameters are validated by it.
     """
     from .config import experiment_from_mapping
 
     if trust and isinstance(prov, dict):
         mapping = {**mapping, "provenance": prov}
-    return experiment_from_mapping(mapping, base_dirs=base_dirs, trust=trust)
+    return experiment_from_mapping(mapping, base_dirs=base_dirs, trust=trust, folder=folder)
 
 
 def batch_cases(out_dir: str | Path, *, trust: bool = False) -> tuple[list[CaseRun], list[str]]:
@@ -202,7 +203,7 @@ def batch_cases(out_dir: str | Path, *, trust: bool = False) -> tuple[list[CaseR
     colours = case_colours(len(kept))
     out = []
     for r, label, colour in zip(kept, names, colours):
-        config = folder_config(r["config"], r.get("provenance"), (), trust)
+        config = folder_config(r["config"], r.get("provenance"), (), trust, folder=cases_dir)
         traj = _trajectory(
             cases_dir / r["case_id"], config, _config_events(config), r.get("status", "ok"), r.get("error")
         )
@@ -234,7 +235,7 @@ def run_folder_cases(folders: list[str | Path], *, trust: bool = False) -> list[
     names = _unique(case_labels([m for _, m, *_ in items]) or dirs, [str(p) for p, *_ in items])
     out = []
     for (d, mapping, status, prov), label, colour in zip(items, names, case_colours(len(items))):
-        config = folder_config(mapping, prov, (d,), trust)
+        config = folder_config(mapping, prov, (d,), trust, folder=d)
         if "events" in status:
             events = [(float(e["time_s"]), e["label"]) for e in status["events"]]
         else:

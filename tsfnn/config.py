@@ -608,7 +608,12 @@ def changed_controller_source(path: str | Path, config: ExperimentConfig) -> str
 
 
 def experiment_from_mapping(
-    data: dict[str, Any], *, base_dirs: tuple[Path, ...] = (), trust: bool = True, memo: dict | None = None
+    data: dict[str, Any],
+    *,
+    base_dirs: tuple[Path, ...] = (),
+    trust: bool = True,
+    memo: dict | None = None,
+    folder: Path | None = None,
 ) -> ExperimentConfig:
     """Build and validate a whole experiment from a parsed TOML mapping.
 
@@ -616,7 +621,9 @@ def experiment_from_mapping(
     seed) says where a result came from, not what to simulate, so a run's resolved config runs again as it is, with
     whatever versions are installed now. One thing is read from it: the file of an import-path controller's module
     (``controller_module``), whose folder is searched after ``base_dirs``, so that a run folder re-runs from
-    anywhere (copied elsewhere, run from another working directory) while that file is where it was.
+    anywhere (copied elsewhere, run from another working directory) while that file is where it was. A relative
+    ``controller_module`` (a folder under the experiment's folder: :func:`tsfnn.provenance.shareable`) is read from
+    ``folder``, the folder of the file the mapping was read from; without ``folder`` it is not used.
 
     ``base_dirs``: the folders of the files it came from, where an import-path controller's module is looked for
     after ``sys.path`` (:mod:`tsfnn.controllers`).
@@ -628,13 +635,14 @@ def experiment_from_mapping(
     a section many experiments share is built and validated once; the sections are frozen, so sharing one is safe.
     """
     from .controllers import controller_config_from_mapping, module_root
+    from .provenance import recorded_module
     from .road import road_config_from_mapping
 
     if not isinstance(data, dict):
         raise ConfigError("", "an experiment must be a table")
     data = dict(data)
     prov = data.pop(PROVENANCE, None)
-    module_file = prov.get("controller_module") if isinstance(prov, dict) else None
+    module_file = recorded_module(prov, folder)
     type_name = data["controller"].get("type") if isinstance(data.get("controller"), dict) else None
     if trust and isinstance(module_file, str) and isinstance(type_name, str) and ":" in type_name:
         base_dirs = (*base_dirs, module_root(type_name, module_file))
@@ -745,4 +753,5 @@ def load_experiment(path: str | Path, overrides: list[str] | None = None) -> Exp
     """Read an experiment file, apply ``--set`` overrides, validate. Raises ConfigError."""
     data = read_toml(Path(path))
     data = apply_overrides(data, parse_overrides(overrides or []))
-    return experiment_from_mapping(data, base_dirs=(Path(path).parent, Path.cwd()))  # modules: beside it, then here
+    folder = Path(path).parent
+    return experiment_from_mapping(data, base_dirs=(folder, Path.cwd()), folder=folder)  # modules: beside it, here

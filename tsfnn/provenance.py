@@ -6,6 +6,7 @@ batch's ``sweep.resolved.toml`` and every case file (built in the worker that ra
 from __future__ import annotations
 
 import functools
+import os
 import platform
 import socket
 import subprocess
@@ -16,7 +17,7 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-__all__ = ["provenance", "git_commit", "import_name", "user_traceback"]
+__all__ = ["provenance", "git_commit", "import_name", "user_traceback", "shareable", "recorded_module"]
 
 
 def git_commit() -> str | None:
@@ -70,6 +71,47 @@ def provenance(config=None, *, started: bool = False) -> dict[str, Any]:
     return out
 
 
+def _relative(path: Path, root: Path) -> str:
+    """``path`` relative to ``root``, POSIX, climbing with ``..`` where needed (``.`` when they are one)."""
+    return os.path.relpath(path, root).replace(os.sep, "/")
+
+
+def shareable(prov: dict[str, Any] | None, experiment_dir: str | Path | None, folder: str | Path) -> dict | None:
+    """``prov`` as a folder that may be sent keeps it: ``controller_module`` relative to the experiment's folder.
+
+    When the controller's file (``controller_module``) and ``folder`` (the folder of the file that holds ``prov``:
+    a run folder, a batch's ``cases/``) both lie under ``experiment_dir`` (the folder of the experiment or sweep
+    file), ``controller_module`` becomes the file's path relative to ``experiment_dir`` (``ctl.py``,
+    ``lib/law.py``) and the key ``experiment_dir`` is added: that folder relative to ``folder`` (``..``,
+    ``../..``), so that the file is ``folder / experiment_dir / controller_module`` wherever the tree is moved
+    (:func:`recorded_module`); neither names anything above the experiment's folder. Otherwise ``prov`` is as it
+    was (the file's absolute path). ``controller_sha256`` says in either case which source it was.
+    """
+    module = prov.get("controller_module") if isinstance(prov, dict) else None
+    if not isinstance(module, str) or experiment_dir is None or not Path(module).is_absolute():
+        return prov
+    top = Path(experiment_dir).resolve()
+    file, here = Path(module).resolve(), Path(folder).resolve()
+    if not (file.is_relative_to(top) and here.is_relative_to(top)):
+        return prov
+    return {**prov, "controller_module": _relative(file, top), "experiment_dir": _relative(top, here)}
+
+
+def recorded_module(prov: Any, folder: str | Path | None) -> str | None:
+    """The controller's file that ``prov`` (a ``[provenance]`` read from a file in ``folder``) records: its
+    ``controller_module``, made absolute from ``folder / experiment_dir`` when it is relative (:func:`shareable`);
+    None when there is none, or a relative one and no ``folder``."""
+    module = prov.get("controller_module") if isinstance(prov, dict) else None
+    if not isinstance(module, str) or not module:
+        return None
+    if Path(module).is_absolute():
+        return module
+    top = prov.get("experiment_dir")
+    if folder is None or not isinstance(top, str):
+        return None
+    return str((Path(folder) / top / module).resolve())
+
+
 def import_name(filename: str) -> str:
     """A source file named as it is imported: relative to the deepest ``sys.path`` folder it lies in (``ctl.py``,
     ``pkg/law.py``, ``numpy/linalg/linalg.py``), else its bare name; what a shared folder says of where code lies,
@@ -89,15 +131,20 @@ def _library_folders() -> set[Path]:
 
 def user_traceback(err: BaseException) -> str:
     """The traceback of ``err`` as a case's record keeps it, for a folder that may be shared: only the frames of the
-    user's code (not tsfnn's, an installed library's or the standard library's; where there is none, the frame that
-    raised), each file by :func:`import_name`, so no install path or user name is in it; its first line says how
-    many frames were left out."""
+    user's code (not tsfnn's, an installed library's, ``site-packages`` or ``dist-packages``, or the standard
+    library's, its frozen modules such as ``<frozen importlib._bootstrap>`` included; where there is none, the frame
+    that raised), each file by :func:`import_name` (relative to the experiment's folder, which is on ``sys.path``,
+    where it lies under it), so no install path or user name is in it; its first line says how many frames were
+    left out. The exception's message is kept as raised."""
     frames = traceback.extract_tb(err.__traceback__)
     libraries = _library_folders()
 
     def users(frame) -> bool:
+        if frame.filename.startswith("<frozen "):  # the standard library's frozen modules (importlib, runpy, ...)
+            return False
         file = Path(frame.filename).resolve()
-        return "site-packages" not in file.parts and not any(d == file or d in file.parents for d in libraries)
+        installed = "site-packages" in file.parts or "dist-packages" in file.parts
+        return not installed and not any(d == file or d in file.parents for d in libraries)
 
     kept = [f for f in frames if users(f)] or frames[-1:]
     for f in kept:

@@ -40,7 +40,7 @@ from .controllers import signal_units
 from .folder_lock import folder_lock
 from .io import DiskFullError, atomic_path, atomic_write_text, json_safe
 from .metrics import compute_metrics
-from .provenance import git_commit, provenance
+from .provenance import git_commit, provenance, shareable
 from .sim import COLUMNS, Trajectory
 from .tablemeta import TRAJECTORY_UNITS, annotate, float64_column
 from .trajectory import vehicle_columns
@@ -48,9 +48,13 @@ from .trajectory import vehicle_columns
 __all__ = ["write_run", "check_run_folder", "RUN_FILES", "provenance", "git_commit", "trajectory_table", "json_safe"]
 
 
-def resolved_toml(config: ExperimentConfig) -> str:
+def resolved_toml(config: ExperimentConfig, experiment_dir: Path | None = None, folder: Path | None = None) -> str:
+    """``config.resolved.toml``: the configuration and its ``[provenance]``, whose controller file is relative to
+    ``experiment_dir`` where it and the run folder ``folder`` lie under it (:func:`tsfnn.provenance.shareable`)."""
     data = to_mapping(config)
     data["provenance"] = provenance(config)
+    if folder is not None:
+        data["provenance"] = shareable(data["provenance"], experiment_dir, folder)
     return dumps_toml(
         data, header="# tsfnn: the resolved experiment (defaults + file + --set). Units: see docs/experiments.md."
     )
@@ -128,8 +132,12 @@ def write_run(
     record: bool = True,
     figures: bool = True,
     overwrite: bool = False,
+    experiment: str | Path | None = None,
 ) -> dict[str, float]:
     """Write the run folder for a finished (or diverged) run; returns the metrics.
+
+    ``experiment``: the file ``config`` was read from; a controller file under its folder is then recorded relative
+    to that folder when the run folder lies under it too (:func:`tsfnn.provenance.shareable`), else absolute.
 
     Everything is written into a hidden folder beside ``out_dir`` first, which then replaces ``out_dir`` (an empty
     folder, or with ``overwrite`` an earlier run) by renames: the old run stays whole until the new one is.
@@ -141,7 +149,10 @@ def write_run(
         stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-{os.getpid()}-", dir=out.parent))
         try:
             os.chmod(stage, 0o777 & ~_umask())  # mkdtemp makes 0700; the run folder should be an ordinary folder
-            metrics = _write_files(traj, config, stage, label=out.name, record=record, figures=figures)
+            experiment_dir = Path(experiment).absolute().parent if experiment is not None else None
+            metrics = _write_files(
+                traj, config, stage, label=out.name, record=record, figures=figures, where=(experiment_dir, out)
+            )
             _replace_folder(stage, out)
         except BaseException as err:
             shutil.rmtree(stage, ignore_errors=True)
@@ -232,7 +243,14 @@ def _replace_folder(new: Path, out: Path) -> None:
 
 
 def _write_files(
-    traj: Trajectory, config: ExperimentConfig, out: Path, *, label: str, record: bool, figures: bool
+    traj: Trajectory,
+    config: ExperimentConfig,
+    out: Path,
+    *,
+    label: str,
+    record: bool,
+    figures: bool,
+    where: tuple[Path | None, Path | None] = (None, None),
 ) -> dict[str, float]:
     with atomic_path(out / "trajectory.parquet") as tmp:
         pq.write_table(trajectory_table(traj, config, label), tmp)
@@ -242,7 +260,9 @@ def _write_files(
             pq.write_table(signals, tmp)
     metrics = compute_metrics(traj, config)
     atomic_write_text(out / "metrics.json", json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n")
-    atomic_write_text(out / "config.resolved.toml", resolved_toml(config))
+    atomic_write_text(
+        out / "config.resolved.toml", resolved_toml(config, *where)
+    )  # where: the experiment's folder, the run's
     status = {
         "status": "ok" if traj.divergence is None else "diverged",
         "message": None if traj.divergence is None else traj.divergence.message(),

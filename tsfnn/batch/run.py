@@ -19,7 +19,7 @@ from ..interrupts import signals_as_interrupts
 from ..io import atomic_path, atomic_write_text, json_safe, read_json
 from ..pack import DEFAULT_PACK
 from ..progress import Progress
-from ..provenance import provenance
+from ..provenance import provenance, shareable
 from .engine_local import _run_local, packed_tasks
 from .engine_ray import _check_ray_installed, _run_ray, ray_session
 from .results import _column_value, _row, _write_results
@@ -411,7 +411,7 @@ class _BatchFolder:
         for fname, blob in (record.pop("files", None) or {}).items():
             with atomic_path(cases_dir / case.case_id / fname) as tmp:
                 tmp.write_bytes(blob)
-        doc = _case_document(case, record, self.sweep)
+        doc = _case_document(case, record, self.sweep, cases_dir)
         # The case file is the record of truth; written last, so its presence means everything of the case is there.
         atomic_write_text(cases_dir / f"{case.case_id}.json", json.dumps(doc, indent=1, allow_nan=False) + "\n")
         self.rows[case.case_id] = doc["row"]
@@ -448,8 +448,10 @@ class _BatchFolder:
                 )
 
 
-def _case_document(case: Case, record: dict[str, Any], sweep: Sweep) -> dict[str, Any]:
-    """The case file ``cases/<id>.json``: the record, the case's overrides and resolved config, its results row."""
+def _case_document(case: Case, record: dict[str, Any], sweep: Sweep, cases_dir: Path) -> dict[str, Any]:
+    """The case file ``cases/<id>.json``: the record, the case's overrides and resolved config, its results row;
+    the controller's file in its provenance relative to the sweep's folder where it and ``cases_dir`` lie under it
+    (:func:`tsfnn.provenance.shareable`)."""
     row = _row(case, record, sweep.override_keys)
     return {
         "case_id": case.case_id,
@@ -463,5 +465,5 @@ def _case_document(case: Case, record: dict[str, Any], sweep: Sweep) -> dict[str
         "metrics": json_safe(record.get("metrics") or {}),
         "row": json_safe(row),
         "config": case.mapping,
-        "provenance": record.get("provenance"),
+        "provenance": shareable(record.get("provenance"), (sweep.path or sweep.base).parent, cases_dir),
     }

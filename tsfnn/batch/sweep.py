@@ -222,7 +222,7 @@ def sweep_from_mapping(
 
     base_data = read_toml(base)
     try:
-        base_config = experiment_from_mapping(base_data, base_dirs=(base_dir, base.parent))
+        base_config = experiment_from_mapping(base_data, base_dirs=(base_dir, base.parent), folder=base.parent)
     except ConfigError as err:
         raise ConfigError(err.key, f"{err.reason} (in the base experiment {base})") from None
     base_mapping = to_mapping(base_config)  # canonical: every table's type explicit, every default present
