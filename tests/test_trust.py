@@ -12,6 +12,7 @@ import stat
 import sys
 import tomllib
 import uuid
+from pathlib import Path
 
 import pytest
 import tomli_w
@@ -530,3 +531,142 @@ def test_a_traceback_without_user_frames_keeps_where_it_was_raised():
     except ValueError as err:
         tb = user_traceback(err.with_traceback(err.__traceback__.tb_next))  # the frames of json alone
     assert tb.count('File "') == 1 and 'File "json/decoder.py"' in tb and tb.rstrip().endswith("(char 1)")
+
+
+def test_frozen_import_machinery_frames_are_left_out_of_a_case_s_traceback(tmp_path):
+    """A reset that imports a module of the experiment's folder which raises: the traceback holds the user's two
+    files alone, each relative to the experiment's folder (``<pkg>/sky.py``, ``<pkg>/broken.py``), none of the
+    frozen ``importlib._bootstrap`` frames between them, no path of the machine."""
+    pkg = f"laws_{uuid.uuid4().hex[:8]}"
+    (tmp_path / pkg).mkdir()
+    (tmp_path / pkg / "__init__.py").write_text("")
+    (tmp_path / pkg / "broken.py").write_text("raise RuntimeError('broken at import')\n")
+    (tmp_path / pkg / "sky.py").write_text(
+        "import importlib\n"
+        "\n"
+        "class Ctl:\n"
+        "    def __init__(self, params, plant, control_period):\n"
+        "        pass\n"
+        "    def reset(self):\n"
+        f"        importlib.import_module('{pkg}.broken')\n"
+        "    def compute(self, t, x, u_prev):\n"
+        "        return 0.0\n"
+    )
+    (tmp_path / "base.toml").write_text(f'[sim]\nduration = 0.05\n[controller]\ntype = "{pkg}.sky:Ctl"\n')
+    (tmp_path / "sweep.toml").write_text('base = "base.toml"\n[[cases]]\nname = "raises"\n')
+    out = tmp_path / "batch"
+    assert run_batch(load_sweep(tmp_path / "sweep.toml"), out, workers=1, progress=False).exit_code == 4
+    (case,) = (json.loads(p.read_text()) for p in (out / "cases").glob("*.json"))
+    tb = case["traceback"]
+    assert "<frozen" not in tb and tb.count('File "') == 2, tb
+    assert f'File "{pkg}/sky.py", line 7, in reset' in tb and f'File "{pkg}/broken.py", line 1, in <module>' in tb
+    assert str(tmp_path) not in tb and tb.rstrip().endswith("RuntimeError: broken at import")
+
+
+# --------------------------------------------------------------------------------------------- paths of a folder
+
+LAW = """\
+class Ctl:
+    def __init__(self, params, plant, control_period):
+        self.gain = float(params.get("gain", 1000.0))
+
+    def compute(self, t, x, u_prev):
+        return -self.gain * x[1]
+"""
+
+
+def _tsfnn(*args, cwd):
+    """The command line in a process of its own: no module a test imported is in it."""
+    import subprocess
+
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    return subprocess.run(
+        [sys.executable, "-m", "tsfnn.cli", *map(str, args)], capture_output=True, text=True, cwd=cwd, env=env
+    )
+
+
+def _study(folder):
+    """An experiment folder: exp.toml naming the controller ``<pkg>.law:Ctl`` of its package ``<pkg>/``."""
+    pkg = f"laws_{uuid.uuid4().hex[:8]}"
+    (folder / pkg).mkdir(parents=True)
+    (folder / pkg / "__init__.py").write_text("")
+    (folder / pkg / "law.py").write_text(LAW)
+    (folder / "exp.toml").write_text(f'[sim]\nduration = 0.05\n[controller]\ntype = "{pkg}.law:Ctl"\n')
+    return pkg
+
+
+def test_shareable_makes_a_controller_file_under_the_experiment_relative_and_back():
+    from tsfnn.provenance import recorded_module, shareable
+
+    prov = {"host": "h", "controller_module": "/p/study/pkg/law.py", "controller_sha256": "ab"}
+    shared = shareable(prov, "/p/study", "/p/study/runs/a")
+    assert shared == {**prov, "controller_module": "pkg/law.py", "experiment_dir": "../.."}
+    assert recorded_module(shared, "/q/moved/study/runs/a") == "/q/moved/study/pkg/law.py"
+    assert recorded_module(shared, None) is None  # relative, and no folder to read it from
+    assert shareable(prov, "/p/study", "/p/study") == {**prov, "controller_module": "pkg/law.py", "experiment_dir": "."}
+    # a module or a folder outside the experiment's folder: the absolute path, as it was
+    assert shareable(prov, "/p/other", "/p/other/runs/a") == prov
+    assert shareable(prov, "/p/study", "/tmp/out") == prov
+    assert recorded_module(prov, "/anywhere") == "/p/study/pkg/law.py"
+    assert shareable({"host": "h"}, "/p/study", "/p/study/out") == {"host": "h"} and shareable(None, "/p", "/p") is None
+
+
+def test_a_moved_study_s_run_folders_re_run_and_compare_with_trust(tmp_path):
+    """Run folders under the experiment's folder record its controller file relative to it; the whole folder moved
+    elsewhere (the old path gone), a run re-runs to the same trajectory and ``compare --trust`` imports the module
+    from where it now is; the files name no path of the machine."""
+    import pyarrow.parquet as pq
+
+    study, elsewhere = tmp_path / "study", tmp_path / "elsewhere"
+    pkg = _study(study)
+    elsewhere.mkdir()
+    for name, gain in (("a", 1000.0), ("b", 2000.0)):
+        r = _tsfnn(
+            "run", study / "exp.toml", "--out", study / "runs" / name, "--set", f"controller.gain={gain}",
+            "--no-record", "--no-figures", "--quiet", cwd=elsewhere,
+        )  # fmt: skip
+        assert r.returncode == 0, r.stderr
+    text = (study / "runs" / "a" / "config.resolved.toml").read_text()
+    prov = tomllib.loads(text)["provenance"]
+    assert prov["controller_module"] == f"{pkg}/law.py" and prov["experiment_dir"] == "../.."
+    assert str(tmp_path) not in text
+    moved = tmp_path / "moved" / "study"
+    shutil.move(study, moved)
+    runs = moved / "runs"
+    r = _tsfnn("run", runs / "a" / "config.resolved.toml", "--out", tmp_path / "again", "--no-record",
+               "--no-figures", "--quiet", cwd=elsewhere)  # fmt: skip
+    assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
+    u = [pq.read_table(d / "trajectory.parquet").column("u").to_numpy() for d in (runs / "a", tmp_path / "again")]
+    assert (u[0] == u[1]).all() and abs(u[0]).max() > 0
+    r = _tsfnn("compare", runs / "a", runs / "b", "--trust", "--out", tmp_path / "c.rrd", cwd=elsewhere)
+    assert r.returncode == 0 and (tmp_path / "c.rrd").is_file(), r.stderr
+
+
+def test_a_moved_study_s_batch_reports_with_trust_and_resumes_checking_its_module(tmp_path):
+    """A batch folder under the sweep's folder: its case files record the controller file relative to that folder;
+    moved elsewhere (the old path gone), ``report --trust`` imports it from where it now is, ``--resume`` finds
+    nothing changed, and after an edit of the module refuses naming the file as recorded, no path of the machine."""
+    study, elsewhere = tmp_path / "study", tmp_path / "elsewhere"
+    pkg = _study(study)
+    elsewhere.mkdir()
+    (study / "sweep.toml").write_text(
+        'base = "exp.toml"\nkeep = "trajectories"\n[grid]\n"controller.gain" = [1e3, 2e3]\n'
+    )
+    r = _tsfnn("batch", study / "sweep.toml", "--out", study / "out", "--workers", "1", "--quiet", cwd=elsewhere)
+    assert r.returncode == 0, r.stderr
+    for f in (study / "out" / "cases").glob("*.json"):
+        text = f.read_text()
+        prov = json.loads(text)["provenance"]
+        assert prov["controller_module"] == f"{pkg}/law.py" and prov["experiment_dir"] == "../..", prov
+    moved = tmp_path / "moved" / "study"
+    shutil.move(study, moved)
+    r = _tsfnn("report", moved / "out", "--trust", cwd=elsewhere)
+    assert r.returncode == 0, r.stderr
+    resume = ("batch", moved / "sweep.toml", "--out", moved / "out", "--resume", "--workers", "1", "--quiet")
+    r = _tsfnn(*resume, cwd=elsewhere)
+    assert r.returncode == 0 and not r.stderr.strip(), r.stderr
+    law = moved / pkg / "law.py"
+    law.write_text(law.read_text() + "# edited\n")
+    r = _tsfnn(*resume, cwd=elsewhere)
+    assert r.returncode == 2 and f"--resume: {pkg}/law.py changed since case" in r.stderr, r.stderr
+    assert str(tmp_path) not in r.stderr
