@@ -643,8 +643,8 @@ def test_a_moved_study_s_run_folders_re_run_and_compare_with_trust(tmp_path):
 
 
 def test_a_moved_study_s_batch_reports_with_trust_and_resumes_checking_its_module(tmp_path):
-    """A batch folder under the sweep's folder: its case files record the controller file relative to that folder;
-    moved elsewhere (the old path gone), ``report --trust`` imports it from where it now is, ``--resume`` finds
+    """A batch folder under the sweep's folder: its case files record the controller file relative to that folder,
+    sweep.resolved.toml the sweep and its base experiment; moved elsewhere (the old path gone), ``report --trust`` imports it from where it now is, ``--resume`` finds
     nothing changed, and after an edit of the module refuses naming the file as recorded, no path of the machine."""
     study, elsewhere = tmp_path / "study", tmp_path / "elsewhere"
     pkg = _study(study)
@@ -658,10 +658,18 @@ def test_a_moved_study_s_batch_reports_with_trust_and_resumes_checking_its_modul
         text = f.read_text()
         prov = json.loads(text)["provenance"]
         assert prov["controller_module"] == f"{pkg}/law.py" and prov["experiment_dir"] == "../..", prov
+        assert str(tmp_path) not in text
+    text = (study / "out" / "sweep.resolved.toml").read_text()
+    assert (
+        tomllib.loads(text)["sweep"] | {"file": "sweep.toml", "base": "exp.toml", "dir": ".."}
+        == tomllib.loads(text)["sweep"]
+    )
+    assert str(tmp_path) not in text
     moved = tmp_path / "moved" / "study"
     shutil.move(study, moved)
     r = _tsfnn("report", moved / "out", "--trust", cwd=elsewhere)
     assert r.returncode == 0, r.stderr
+    assert "- base experiment: `exp.toml`" in (moved / "out" / "report.md").read_text()
     resume = ("batch", moved / "sweep.toml", "--out", moved / "out", "--resume", "--workers", "1", "--quiet")
     r = _tsfnn(*resume, cwd=elsewhere)
     assert r.returncode == 0 and not r.stderr.strip(), r.stderr

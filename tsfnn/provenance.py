@@ -17,7 +17,7 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-__all__ = ["provenance", "git_commit", "import_name", "user_traceback", "shareable", "recorded_module"]
+__all__ = ["provenance", "git_commit", "import_name", "user_traceback", "shareable", "recorded_module", "sweep_paths"]
 
 
 def git_commit() -> str | None:
@@ -95,6 +95,26 @@ def shareable(prov: dict[str, Any] | None, experiment_dir: str | Path | None, fo
     if not (file.is_relative_to(top) and here.is_relative_to(top)):
         return prov
     return {**prov, "controller_module": _relative(file, top), "experiment_dir": _relative(top, here)}
+
+
+def sweep_paths(path: Path | None, base: Path, out_dir: Path | None) -> dict[str, str | None]:
+    """The ``file`` (the sweep file) and ``base`` (its base experiment) of ``sweep.resolved.toml``'s ``[sweep]``.
+
+    When the batch folder ``out_dir`` lies under the sweep file's folder: ``file`` is the sweep file's name,
+    ``base`` the base experiment relative to that folder (as the sweep file writes it; absolute when it lies
+    outside), and ``dir`` that folder relative to the batch folder (``..``). Otherwise both absolute, no ``dir``.
+    """
+    if path is None:
+        return {"file": None, "base": str(base)}
+    top = Path(path).resolve().parent
+    if out_dir is None or not Path(out_dir).resolve().is_relative_to(top):
+        return {"file": str(Path(path).resolve()), "base": str(base)}
+    base = Path(base).resolve()
+    return {
+        "file": Path(path).name,
+        "base": _relative(base, top) if base.is_relative_to(top) else str(base),
+        "dir": _relative(top, Path(out_dir).resolve()),
+    }
 
 
 def recorded_module(prov: Any, folder: str | Path | None) -> str | None:

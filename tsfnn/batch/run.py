@@ -19,7 +19,7 @@ from ..interrupts import signals_as_interrupts
 from ..io import atomic_path, atomic_write_text, json_safe, read_json
 from ..pack import DEFAULT_PACK
 from ..progress import Progress
-from ..provenance import provenance, shareable
+from ..provenance import provenance, shareable, sweep_paths
 from .engine_local import _run_local, packed_tasks
 from .engine_ray import _check_ray_installed, _run_ray, ray_session
 from .results import _column_value, _row, _write_results
@@ -56,14 +56,21 @@ class BatchResult:
 
 
 def _resolved_sweep_toml(
-    sweep: Sweep, engine: str, workers: int | None, address: str | None, keep, case_timeout_s: float | None = None
+    sweep: Sweep,
+    engine: str,
+    workers: int | None,
+    address: str | None,
+    keep,
+    case_timeout_s: float | None = None,
+    out_dir: Path | None = None,
 ) -> str:
+    # file and base relative to the sweep's folder, dir that folder from the batch folder, when under it
+    where = sweep_paths(sweep.path, sweep.base, out_dir)
     data: dict[str, Any] = {
         "sweep": {
             "name": sweep.name,
             "description": sweep.description,
-            "file": str(sweep.path.resolve()) if sweep.path else None,
-            "base": str(sweep.base),
+            **where,
             "n_cases": len(sweep.cases),
             "override_keys": list(sweep.override_keys),
             "seed_keys": list(sweep.seed_keys),
@@ -366,7 +373,9 @@ class _BatchFolder:
             _remove_stale_temporaries(plan.out_dir)
         atomic_write_text(
             plan.out_dir / "sweep.resolved.toml",
-            _resolved_sweep_toml(self.sweep, plan.engine, plan.workers, plan.address, plan.keep, plan.case_timeout_s),
+            _resolved_sweep_toml(
+                self.sweep, plan.engine, plan.workers, plan.address, plan.keep, plan.case_timeout_s, plan.out_dir
+            ),
         )
         self.flush()
 
