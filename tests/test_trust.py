@@ -8,6 +8,7 @@ import errno
 import json
 import os
 import shutil
+import socket
 import stat
 import sys
 import tomllib
@@ -575,11 +576,12 @@ class Ctl:
 """
 
 
-def _tsfnn(*args, cwd):
+def _tsfnn(*args, cwd, env=None):
     """The command line in a process of its own: no module a test imported is in it."""
     import subprocess
 
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    base = {k: v for k, v in os.environ.items() if k != "TSFNN_HOST"}
+    env = {**base, "PYTHONPATH": str(Path(__file__).resolve().parents[1]), **(env or {})}
     return subprocess.run(
         [sys.executable, "-m", "tsfnn.cli", *map(str, args)], capture_output=True, text=True, cwd=cwd, env=env
     )
@@ -595,9 +597,10 @@ def _study(folder):
     return pkg
 
 
-def test_shareable_makes_a_controller_file_under_the_experiment_relative_and_back():
+def test_shareable_makes_a_controller_file_under_the_experiment_relative_and_back(monkeypatch):
     from tsfnn.provenance import recorded_module, shareable
 
+    monkeypatch.delenv("TSFNN_HOST", raising=False)
     prov = {"host": "h", "controller_module": "/p/study/pkg/law.py", "controller_sha256": "ab"}
     shared = shareable(prov, "/p/study", "/p/study/runs/a")
     assert shared == {**prov, "controller_module": "pkg/law.py", "experiment_dir": "../.."}
@@ -609,6 +612,11 @@ def test_shareable_makes_a_controller_file_under_the_experiment_relative_and_bac
     assert shareable(prov, "/p/study", "/tmp/out") == prov
     assert recorded_module(prov, "/anywhere") == "/p/study/pkg/law.py"
     assert shareable({"host": "h"}, "/p/study", "/p/study/out") == {"host": "h"} and shareable(None, "/p", "/p") is None
+    monkeypatch.setenv("TSFNN_HOST", "lab")  # the name a written folder records instead of the machine's
+    assert shareable(prov, "/p/other", "/p/other/a") == {**prov, "host": "lab"}
+    assert shareable({"tsfnn": "1"}, None, "/p") == {"tsfnn": "1"}  # no host recorded: none added
+    monkeypatch.setenv("TSFNN_HOST", "")
+    assert shareable(prov, "/p/other", "/p/other/a") == prov
 
 
 def test_a_moved_study_s_run_folders_re_run_and_compare_with_trust(tmp_path):
@@ -629,7 +637,7 @@ def test_a_moved_study_s_run_folders_re_run_and_compare_with_trust(tmp_path):
     text = (study / "runs" / "a" / "config.resolved.toml").read_text()
     prov = tomllib.loads(text)["provenance"]
     assert prov["controller_module"] == f"{pkg}/law.py" and prov["experiment_dir"] == "../.."
-    assert str(tmp_path) not in text
+    assert str(tmp_path) not in text and prov["host"] == socket.gethostname()  # no TSFNN_HOST: the machine's name
     moved = tmp_path / "moved" / "study"
     shutil.move(study, moved)
     runs = moved / "runs"
@@ -644,27 +652,31 @@ def test_a_moved_study_s_run_folders_re_run_and_compare_with_trust(tmp_path):
 
 def test_a_moved_study_s_batch_reports_with_trust_and_resumes_checking_its_module(tmp_path):
     """A batch folder under the sweep's folder: its case files record the controller file relative to that folder,
-    sweep.resolved.toml the sweep and its base experiment; moved elsewhere (the old path gone), ``report --trust`` imports it from where it now is, ``--resume`` finds
-    nothing changed, and after an edit of the module refuses naming the file as recorded, no path of the machine."""
+    sweep.resolved.toml the sweep and its base experiment, each the host TSFNN_HOST names; moved elsewhere (the old
+    path gone), ``report --trust`` imports the module from where it now is, ``--resume`` finds nothing changed, and
+    after an edit of the module refuses naming the file as recorded, no path of the machine."""
     study, elsewhere = tmp_path / "study", tmp_path / "elsewhere"
     pkg = _study(study)
     elsewhere.mkdir()
     (study / "sweep.toml").write_text(
         'base = "exp.toml"\nkeep = "trajectories"\n[grid]\n"controller.gain" = [1e3, 2e3]\n'
     )
-    r = _tsfnn("batch", study / "sweep.toml", "--out", study / "out", "--workers", "1", "--quiet", cwd=elsewhere)
+    batch = ("batch", study / "sweep.toml", "--out", study / "out", "--workers", "1", "--quiet")
+    r = _tsfnn(*batch, cwd=elsewhere, env={"TSFNN_HOST": "lab"})
     assert r.returncode == 0, r.stderr
     for f in (study / "out" / "cases").glob("*.json"):
         text = f.read_text()
         prov = json.loads(text)["provenance"]
         assert prov["controller_module"] == f"{pkg}/law.py" and prov["experiment_dir"] == "../..", prov
-        assert str(tmp_path) not in text
-    text = (study / "out" / "sweep.resolved.toml").read_text()
-    assert (
-        tomllib.loads(text)["sweep"] | {"file": "sweep.toml", "base": "exp.toml", "dir": ".."}
-        == tomllib.loads(text)["sweep"]
-    )
-    assert str(tmp_path) not in text
+        assert str(tmp_path) not in text and prov["host"] == "lab"
+    resolved = tomllib.loads((study / "out" / "sweep.resolved.toml").read_text())
+    assert {k: resolved["sweep"][k] for k in ("file", "base", "dir")} == {
+        "file": "sweep.toml",
+        "base": "exp.toml",
+        "dir": "..",
+    }
+    assert str(tmp_path) not in (study / "out" / "sweep.resolved.toml").read_text()
+    assert resolved["provenance"]["host"] == "lab"
     moved = tmp_path / "moved" / "study"
     shutil.move(study, moved)
     r = _tsfnn("report", moved / "out", "--trust", cwd=elsewhere)

@@ -55,9 +55,11 @@ def _environment() -> tuple[tuple[str, str], ...]:
 def provenance(config=None, *, started: bool = False) -> dict[str, Any]:
     """Versions and origin of a result: enough to reproduce it.
 
-    Always: ``tsfnn``, ``mujoco``, ``numpy``, ``python``, ``host`` and, in a git checkout, ``git_commit``. With
-    ``config`` (an ExperimentConfig): its ``seed`` (``sim.seed``); what identifies a run beyond the configuration's
-    values (such as the file of a controller module) belongs here too. ``started``: also the local time now, ISO 8601
+    Always: ``tsfnn``, ``mujoco``, ``numpy``, ``python``, ``host`` (the machine's name, ``socket.gethostname``; a
+    folder written records ``TSFNN_HOST`` instead when it is set: :func:`shareable`) and, in a git checkout,
+    ``git_commit``. With ``config`` (an ExperimentConfig): its ``seed`` (``sim.seed``); what identifies a run
+    beyond the configuration's values (the file of a controller module from outside tsfnn, ``controller_module``,
+    absolute here, and its ``controller_sha256``) belongs here too. ``started``: also the local time now, ISO 8601
     (a batch's start).
     """
     out: dict[str, Any] = dict(_environment())
@@ -76,6 +78,10 @@ def _relative(path: Path, root: Path) -> str:
     return os.path.relpath(path, root).replace(os.sep, "/")
 
 
+#: The environment variable whose value, when set, is the ``host`` a written folder records (:func:`shareable`).
+HOST_VARIABLE = "TSFNN_HOST"
+
+
 def shareable(prov: dict[str, Any] | None, experiment_dir: str | Path | None, folder: str | Path) -> dict | None:
     """``prov`` as a folder that may be sent keeps it: ``controller_module`` relative to the experiment's folder.
 
@@ -86,8 +92,15 @@ def shareable(prov: dict[str, Any] | None, experiment_dir: str | Path | None, fo
     ``../..``), so that the file is ``folder / experiment_dir / controller_module`` wherever the tree is moved
     (:func:`recorded_module`); neither names anything above the experiment's folder. Otherwise ``prov`` is as it
     was (the file's absolute path). ``controller_sha256`` says in either case which source it was.
+
+    ``host`` is the machine's name unless the environment variable ``TSFNN_HOST`` is set (not empty): then its
+    value (``TSFNN_HOST=lab``), here in the process that writes the folder, whichever machine ran the case.
     """
-    module = prov.get("controller_module") if isinstance(prov, dict) else None
+    if not isinstance(prov, dict):
+        return prov
+    if os.environ.get(HOST_VARIABLE) and "host" in prov:
+        prov = {**prov, "host": os.environ[HOST_VARIABLE]}
+    module = prov.get("controller_module")
     if not isinstance(module, str) or experiment_dir is None or not Path(module).is_absolute():
         return prov
     top = Path(experiment_dir).resolve()

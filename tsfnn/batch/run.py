@@ -84,7 +84,7 @@ def _resolved_sweep_toml(
             "keep": keep,
             "case_timeout_s": case_timeout_s,
         },
-        "provenance": provenance(started=True),
+        "provenance": shareable(provenance(started=True), None, out_dir or Path()),  # TSFNN_HOST
     }
     data["case"] = [
         {"id": c.case_id, "name": c.name, "overrides": {k: _column_value(v) for k, v in c.overrides.items()}}
