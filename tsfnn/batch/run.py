@@ -19,7 +19,7 @@ from ..interrupts import signals_as_interrupts
 from ..io import atomic_path, atomic_write_text, json_safe, read_json
 from ..pack import DEFAULT_PACK
 from ..progress import Progress
-from ..provenance import provenance
+from ..provenance import provenance, shareable, sweep_paths
 from .engine_local import _run_local, packed_tasks
 from .engine_ray import _check_ray_installed, _run_ray, ray_session
 from .results import _column_value, _row, _write_results
@@ -56,14 +56,21 @@ class BatchResult:
 
 
 def _resolved_sweep_toml(
-    sweep: Sweep, engine: str, workers: int | None, address: str | None, keep, case_timeout_s: float | None = None
+    sweep: Sweep,
+    engine: str,
+    workers: int | None,
+    address: str | None,
+    keep,
+    case_timeout_s: float | None = None,
+    out_dir: Path | None = None,
 ) -> str:
+    # file and base relative to the sweep's folder, dir that folder from the batch folder, when under it
+    where = sweep_paths(sweep.path, sweep.base, out_dir)
     data: dict[str, Any] = {
         "sweep": {
             "name": sweep.name,
             "description": sweep.description,
-            "file": str(sweep.path.resolve()) if sweep.path else None,
-            "base": str(sweep.base),
+            **where,
             "n_cases": len(sweep.cases),
             "override_keys": list(sweep.override_keys),
             "seed_keys": list(sweep.seed_keys),
@@ -77,7 +84,7 @@ def _resolved_sweep_toml(
             "keep": keep,
             "case_timeout_s": case_timeout_s,
         },
-        "provenance": provenance(started=True),
+        "provenance": shareable(provenance(started=True), None, out_dir or Path()),  # TSFNN_HOST
     }
     data["case"] = [
         {"id": c.case_id, "name": c.name, "overrides": {k: _column_value(v) for k, v in c.overrides.items()}}
@@ -366,7 +373,9 @@ class _BatchFolder:
             _remove_stale_temporaries(plan.out_dir)
         atomic_write_text(
             plan.out_dir / "sweep.resolved.toml",
-            _resolved_sweep_toml(self.sweep, plan.engine, plan.workers, plan.address, plan.keep, plan.case_timeout_s),
+            _resolved_sweep_toml(
+                self.sweep, plan.engine, plan.workers, plan.address, plan.keep, plan.case_timeout_s, plan.out_dir
+            ),
         )
         self.flush()
 
@@ -411,7 +420,7 @@ class _BatchFolder:
         for fname, blob in (record.pop("files", None) or {}).items():
             with atomic_path(cases_dir / case.case_id / fname) as tmp:
                 tmp.write_bytes(blob)
-        doc = _case_document(case, record, self.sweep)
+        doc = _case_document(case, record, self.sweep, cases_dir)
         # The case file is the record of truth; written last, so its presence means everything of the case is there.
         atomic_write_text(cases_dir / f"{case.case_id}.json", json.dumps(doc, indent=1, allow_nan=False) + "\n")
         self.rows[case.case_id] = doc["row"]
@@ -448,8 +457,10 @@ class _BatchFolder:
                 )
 
 
-def _case_document(case: Case, record: dict[str, Any], sweep: Sweep) -> dict[str, Any]:
-    """The case file ``cases/<id>.json``: the record, the case's overrides and resolved config, its results row."""
+def _case_document(case: Case, record: dict[str, Any], sweep: Sweep, cases_dir: Path) -> dict[str, Any]:
+    """The case file ``cases/<id>.json``: the record, the case's overrides and resolved config, its results row;
+    the controller's file in its provenance relative to the sweep's folder where it and ``cases_dir`` lie under it
+    (:func:`tsfnn.provenance.shareable`)."""
     row = _row(case, record, sweep.override_keys)
     return {
         "case_id": case.case_id,
@@ -463,5 +474,5 @@ def _case_document(case: Case, record: dict[str, Any], sweep: Sweep) -> dict[str
         "metrics": json_safe(record.get("metrics") or {}),
         "row": json_safe(row),
         "config": case.mapping,
-        "provenance": record.get("provenance"),
+        "provenance": shareable(record.get("provenance"), (sweep.path or sweep.base).parent, cases_dir),
     }
