@@ -139,25 +139,126 @@ class SuspensionEnv(gym.Env):
         width: int = 480,
         height: int = 480,
     ):
+        self._rules = rules = _Rules.build(experiment, overrides, reward, render_mode, width, height)
+        self.render_mode = render_mode
+        self._scene = _Scene((height, width))
+        self.config = rules.config
+        self.reward_weights = rules.weights
+        self.action_space = action_space()
+        self.observation_space = rules.observation_space()
+        self._episode: _Episode | None = None
+        self._agent = Agent()
+        # one frame a step: a control period (Gymnasium's MuJoCo environments set render_fps so too)
+        self.metadata = {**self.metadata, "render_fps": rules.render_fps}
+
+    # ------------------------------------------------------------------------------------------ gymnasium
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode: the experiment's run from t = 0. ``seed`` re-seeds the sensor noise and the road (module
+        docstring); without it every episode is the same road. Returns ``(observation, {"t": 0.0})``."""
+        super().reset(seed=seed)
+        self._episode = episode = _Episode(self._rules, self._agent, seed)
+        return observations([episode], run_each)[0], {"t": 0.0}
+
+    def step(self, action):
+        """One control period with the force ``action[0] x plant.u_max`` (N). Returns ``(observation, reward,
+        terminated, truncated, info)`` as the module docstring says."""
+        episode = self._episode
+        if episode is None:
+            raise RuntimeError("call reset() before step()")
+        episode.act(action_of(action, (1,))[0])  # finite real numbers only (the contract)
+        return step_episodes([episode], run_each)[0]
+
+    @property
+    def _sim(self) -> Simulation | None:
+        """The episode's run (None before the first reset)."""
+        return None if self._episode is None else self._episode.sim
+
+    def render(self):
+        """The scene at the end of the last step as an (height, width, 3) uint8 RGB array, seen from the side
+        (``render_mode="rgb_array"``); None, with Gymnasium's warning, without a render mode."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render mode: make the environment with render_mode='rgb_array'")
+            return None
+        if self._sim is None:
+            raise RuntimeError("call reset() before render()")
+        return self._scene.frame(self._sim.plant)
+
+    def close(self):
+        """Free the renderer (the environment can render again after it)."""
+        self._scene.close()
+
+    # ------------------------------------------------------------------------------------------ tsfnn
+
+    def trajectory(self):
+        """The episode so far as the :class:`tsfnn.Trajectory` ``simulate`` returns (its ``config`` the one that ran,
+        with the agent as its controller)."""
+        if self._sim is None:
+            raise RuntimeError("call reset() before trajectory()")
+        return self._sim.trajectory()
+
+
+# ---------------------------------------------------------------------------------------------- shared with vector.py
+#
+# One implementation of an episode for the single environment and the vector one (tsfnn.envs.vector): the rules every
+# episode of an environment shares (_Rules), the episode's set-up and the reading of its steps (_Episode), and the
+# step itself (step_episodes, observations) over a list of episodes, their rows run by a function given to it:
+# run_each here (each run's own run_chunk), the vector environment's _step_pack there.
+
+
+def action_space() -> gym.spaces.Box:
+    """The action space of one environment: Box(-1, 1, (1,), float32)."""
+    return gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+
+
+def run_each(sims: list[Simulation], k1s: list[int]) -> None:
+    """Advance each run ``sims[i]`` from its row ``sims[i].k`` to row ``k1s[i]`` (at most its ``n_rows``) or to its
+    stop at a divergence, by its own ``run_chunk``: the reference a pack's stepping is equal to, row for row."""
+    for sim, k1 in zip(sims, k1s):
+        sim.run_chunk(sim.k, k1)
+
+
+class _Rules:
+    """What every episode of an environment shares, read per step and so bound once: the experiment, the reward's
+    weights and scales, the control period (rows), the bounds of the observation."""
+
+    def __init__(self, config: ExperimentConfig, weights: dict[str, float]):
+        self.config, self.weights = config, weights
+        self.w_comfort, self.w_travel = weights["w_comfort"], weights["w_travel"]
+        self.w_tire, self.w_divergence = weights["w_tire_load"], weights["divergence_per_period"]
+        self.comfort2, self.travel2 = weights["comfort_scale_mps2"] ** 2, weights["travel_scale_m"] ** 2
+        self.u_max = config.plant.u_max  # N
+        self.dt = config.sim.dt  # s
+        self.every = config.sim.control_every  # rows per step
+        self.n_rows = config.sim.n_steps
+        self.n_periods = -(-self.n_rows // self.every)  # steps of a whole episode
+        self.high_array = observation_high(config)
+        self.high = tuple(self.high_array.tolist())
+        self.lim = config.sim.divergence_limit
+        self.render_fps = round(1.0 / config.sim.control_period)  # one frame a step
+
+    def observation_space(self) -> gym.spaces.Box:
+        """The observation space of one environment (float64, shape (4,), :func:`observation_high`)."""
+        return gym.spaces.Box(-self.high_array, self.high_array, dtype=np.float64)
+
+    @classmethod
+    def build(cls, experiment, overrides, reward, render_mode, width, height) -> _Rules:
+        """The rules of the constructor's arguments (:class:`SuspensionEnv`'s), a ConfigError naming the key."""
         if experiment is None:
             raise ConfigError("experiment", "give the experiment file (or an ExperimentConfig)")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ConfigError(
-                "render_mode", f"must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
-            )
+        modes = SuspensionEnv.metadata["render_modes"]
+        if render_mode is not None and render_mode not in modes:
+            raise ConfigError("render_mode", f"must be one of {modes} or None, got {render_mode!r}")
         for key, value in (("width", width), ("height", height)):
             if not (isinstance(value, int) and value > 0):
                 raise ConfigError(key, f"must be a whole number of pixels > 0, got {value!r}")
-        self.render_mode = render_mode
-        self._size = (height, width)
-        self._renderer = self._renderer_model = self._camera = None
         if isinstance(experiment, ExperimentConfig):
             if overrides:
                 raise ConfigError("overrides", "apply overrides when loading the experiment, not to a config")
-            self.config = experiment
+            config = experiment
         else:
-            self.config = load_experiment(experiment, overrides)
-        vehicle = getattr(getattr(self.config, "vehicle", None), "type", "quarter_car")
+            config = load_experiment(experiment, overrides)
+        vehicle = getattr(getattr(config, "vehicle", None), "type", "quarter_car")
         if vehicle != "quarter_car":
             raise ConfigError(
                 "vehicle.type",
@@ -174,44 +275,24 @@ class SuspensionEnv(gym.Env):
         for key in ("comfort_scale_mps2", "travel_scale_m"):
             if weights[key] <= 0:
                 raise ConfigError(f"reward.{key}", f"must be > 0, got {weights[key]!r}")
-        self.reward_weights = weights
-        # what step() reads, bound once (no dict or attribute chain per step)
-        self._w_comfort, self._w_travel = weights["w_comfort"], weights["w_travel"]
-        self._w_tire = weights["w_tire_load"]
-        self._comfort2, self._travel2 = weights["comfort_scale_mps2"] ** 2, weights["travel_scale_m"] ** 2
-        self._u_max = self.config.plant.u_max
-        self._dt = self.config.sim.dt
-        self._every = self.config.sim.control_every
-        self._n_rows = self.config.sim.n_steps
-        self._n_periods = -(-self._n_rows // self._every)  # steps of a whole episode
-        self._w_divergence = weights["divergence_per_period"]
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        high = observation_high(self.config)
-        self.observation_space = gym.spaces.Box(-high, high, dtype=np.float64)
-        self._high = tuple(high.tolist())
-        self._lim = self.config.sim.divergence_limit
-        self._run_config = self.config
-        self._sim: Simulation | None = None
-        self._agent = Agent()
-        self._held = self._agent.held
-        # one frame a step: a control period (Gymnasium's MuJoCo environments set render_fps so too)
-        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.config.sim.control_period)}
+        return cls(config, weights)
 
-    # ------------------------------------------------------------------------------------------ gymnasium
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Start an episode: the experiment's run from t = 0. ``seed`` re-seeds the sensor noise and the road (module
-        docstring); without it every episode is the same road. Returns ``(observation, {"t": 0.0})``."""
-        super().reset(seed=seed)
-        config = self.config
+class _Episode:
+    """One episode: its :class:`tsfnn.sim.Simulation` built as ``reset(seed=seed)`` builds it (the agent's held
+    force its controller), and the reading of its steps from the run's logs."""
+
+    def __init__(self, rules: _Rules, agent: Agent, seed: int | None):
+        config = rules.config
         if seed is not None:
             road, used = _reseeded(config.road, int(seed))
             if not 0 <= int(seed) + max(used - 1, 0) < 2**63:  # sim.seed and the road's seeds are int64
                 raise ConfigError("seed", f"must be an integer from 0 to 2**63 - 1 - {max(used - 1, 0)}, got {seed!r}")
             config = dataclasses.replace(config, sim=dataclasses.replace(config.sim, seed=int(seed)), road=road)
-        self._run_config = config
+        self.rules, self.run_config = rules, config
+        self._held = agent.held
         self._held[0] = 0.0
-        self._sim = sim = Simulation(config, controller=self._agent)
+        self.sim = sim = Simulation(config, controller=agent)
         logs = sim.logs
         F_z = logs.F_z.item if logs.F_z is not None else None
         self._items = logs.x.item, logs.acc.item, logs.u.item, F_z, sim.z_r.item, sim.dz_r.item
@@ -228,52 +309,47 @@ class SuspensionEnv(gym.Env):
             with _numba.compiling(_numba.reward_terms, *args):
                 _numba.reward_terms(*args)  # row 0, not simulated yet: compiled (or loaded), the result unused
             self._fast_terms, self._arrays = _numba.entry_point(_numba.reward_terms, *args), arrays
-        return self._observation(0), {"t": 0.0}
 
-    def step(self, action):
-        """One control period with the force ``action[0] x plant.u_max`` (N). Returns ``(observation, reward,
-        terminated, truncated, info)`` as the module docstring says."""
-        sim = self._sim
-        if sim is None:
-            raise RuntimeError("call reset() before step()")
-        self._held[0] = action_of(action, (1,))[0] * self._u_max  # finite real numbers only (the contract)
-        k0 = sim.k
-        k1 = sim.run_chunk(k0, k0 + self._every)
-        comfort, travel, tire, u = self._terms(k0, k1)
-        comfort /= self._comfort2
-        travel /= self._travel2
-        reward = -(self._w_comfort * comfort + self._w_travel * travel + self._w_tire * tire)
-        info = {"t": k1 * self._dt, "u_N": u, "comfort": comfort, "travel": travel, "tire_load": tire}
-        obs = self._observation(k1)  # (may record the divergence the state has reached)
+    def act(self, fraction) -> None:
+        """Hold the force ``fraction x plant.u_max`` (N) over the next step (``fraction`` a checked real number)."""
+        self._held[0] = fraction * self.rules.u_max
+
+    def raw_observation(self) -> tuple[np.ndarray, bool, bool]:
+        """(what the controller would see at row ``k``, whether it lies inside the observation space, whether the
+        run must be advanced one row to record its divergence: the state itself is beyond the limit; see
+        :func:`observations`)."""
+        obs = self._observe()
+        o0, o1, o2, o3 = obs.tolist()
+        h0, h1, h2, h3 = self.rules.high
+        if -h0 <= o0 <= h0 and -h1 <= o1 <= h1 and -h2 <= o2 <= h2 and -h3 <= o3 <= h3:  # False for NaN
+            return obs, True, False
+        sim = self.sim
+        check = False
+        if sim.divergence is None and sim.k < self.rules.n_rows:
+            # (not the sensors' noise alone: that is inside the margin)
+            check = not np.all(np.abs(sim.plant.state()) <= self.rules.lim)
+        return obs, False, check
+
+    def outcome(self, k0: int, k1: int, terms, obs: np.ndarray):
+        """``(observation, reward, terminated, truncated, info)`` of the step from row k0 to row k1 with the reward's
+        terms ``terms`` (:meth:`terms`) and the observation at k1 (:func:`observations`)."""
+        r = self.rules
+        comfort, travel, tire, u = terms
+        comfort /= r.comfort2
+        travel /= r.travel2
+        reward = -(r.w_comfort * comfort + r.w_travel * travel + r.w_tire * tire)
+        info = {"t": k1 * r.dt, "u_N": u, "comfort": comfort, "travel": travel, "tire_load": tire}
+        sim = self.sim
         terminated = sim.divergence is not None
         if terminated:
             info["divergence"] = sim.divergence.message()
-            left = self._n_periods - (k0 // self._every + 1)  # control periods of the episode not run
-            info["divergence_penalty"] = penalty = self._w_divergence * left
+            left = r.n_periods - (k0 // r.every + 1)  # control periods of the episode not run
+            info["divergence_penalty"] = penalty = r.w_divergence * left
             reward -= penalty
-        truncated = not terminated and k1 >= self._n_rows
+        truncated = not terminated and k1 >= r.n_rows
         return obs, reward, terminated, truncated, info
 
-    def _observation(self, k: int) -> np.ndarray:
-        """What the controller would see at row k, inside the observation space.
-
-        An observation beyond it means that the state has passed ``sim.divergence_limit``, so the run diverges at
-        row k: the divergence is recorded now (a row's state check comes before its physics: no row is simulated),
-        so the step that reached that state is the one that terminates, and its observation is clipped to the box
-        (NaN as 0; the state itself is in ``info["divergence"]`` and the trajectory)."""
-        obs = self._observe()
-        o0, o1, o2, o3 = obs.tolist()
-        h0, h1, h2, h3 = self._high
-        if -h0 <= o0 <= h0 and -h1 <= o1 <= h1 and -h2 <= o2 <= h2 and -h3 <= o3 <= h3:  # False for NaN
-            return obs
-        sim = self._sim
-        if sim.divergence is None and k < self._n_rows:
-            x = sim.plant.state()
-            if not np.all(np.abs(x) <= self._lim):  # (not the sensors' noise alone: that is inside the margin)
-                sim.run_chunk(k, k + 1)
-        return np.clip(np.nan_to_num(obs, nan=0.0), self.observation_space.low, self.observation_space.high)
-
-    def _terms(self, k0: int, k1: int) -> tuple[float, float, float, float]:
+    def terms(self, k0: int, k1: int) -> tuple[float, float, float, float]:
         """The reward's terms over rows k0 .. k1 - 1 before scaling: mean ddz_s^2 ((m/s^2)^2), mean (z_s - z_u)^2
         (m^2), mean ((F_z - static) / static)^2, and the mean applied force u (N), read from the run's logs as the
         loop fills them (``Simulation.logs``: the trajectory's columns without building it), row by row in Python
@@ -307,18 +383,56 @@ class SuspensionEnv(gym.Env):
         m = k1 - k0
         return comfort / m, travel / m, tire / m, u / m
 
-    def render(self):
-        """The scene at the end of the last step as an (height, width, 3) uint8 RGB array, seen from the side
-        (``render_mode="rgb_array"``); None, with Gymnasium's warning, without a render mode."""
-        if self.render_mode is None:
-            gym.logger.warn("render() called without a render mode: make the environment with render_mode='rgb_array'")
-            return None
-        if self._sim is None:
-            raise RuntimeError("call reset() before render()")
+
+def observations(episodes: list[_Episode], advance) -> list[np.ndarray]:
+    """What each episode's controller would see at its row ``k``, inside the observation space.
+
+    An observation beyond it means that the state has passed ``sim.divergence_limit``, so the run diverges at row
+    k: the divergence is recorded now, by advancing those runs one row through ``advance`` (a row's state check
+    comes before its physics: no row is simulated), so the step that reached that state is the one that terminates,
+    and its observation is clipped to the box (NaN as 0; the state itself is in ``info["divergence"]`` and the
+    trajectory)."""
+    raw = [episode.raw_observation() for episode in episodes]
+    check = [episode.sim for episode, (_, _, c) in zip(episodes, raw) if c]
+    if check:
+        advance(check, [sim.k + 1 for sim in check])
+    out = []
+    for episode, (obs, inside, _) in zip(episodes, raw):
+        if not inside:
+            high = episode.rules.high_array
+            obs = np.clip(np.nan_to_num(obs, nan=0.0), -high, high)
+        out.append(obs)
+    return out
+
+
+def step_episodes(episodes: list[_Episode], advance) -> list[tuple]:
+    """One control period of every episode (each given its action by :meth:`_Episode.act`): ``advance(sims, k1s)``
+    runs the rows of those not done (each from its row ``k`` to ``k + every``, at most its last row), then each
+    episode's ``(observation, reward, terminated, truncated, info)`` in order, as the module docstring says."""
+    sims = [episode.sim for episode in episodes]
+    k0s = [sim.k for sim in sims]
+    live = [sim for sim in sims if not sim.done]
+    if live:
+        every, n_rows = episodes[0].rules.every, episodes[0].rules.n_rows
+        advance(live, [min(sim.k + every, n_rows) for sim in live])
+    k1s = [sim.k for sim in sims]
+    terms = [episode.terms(k0, k1) for episode, k0, k1 in zip(episodes, k0s, k1s)]
+    obs = observations(episodes, advance)  # (may record the divergence the state has reached)
+    return [e.outcome(k0, k1, t, o) for e, k0, k1, t, o in zip(episodes, k0s, k1s, terms, obs)]
+
+
+class _Scene:
+    """An environment's off-screen renderer of the MuJoCo scene (``mujoco.Renderer``), seen from the side."""
+
+    def __init__(self, size: tuple[int, int]):
+        self._size = size  # (height, width) pixels
+        self._renderer = self._model = self._camera = None
+
+    def frame(self, plant):
+        """The scene of ``plant`` now as an (height, width, 3) uint8 RGB array."""
         import mujoco
 
-        plant = self._sim.plant
-        if self._renderer is None or self._renderer_model is not plant.model:  # a new episode's plant
+        if self._renderer is None or self._model is not plant.model:  # a new episode's plant
             self.close()
             try:
                 self._renderer = mujoco.Renderer(plant.model, *self._size)
@@ -327,27 +441,18 @@ class SuspensionEnv(gym.Env):
                     f"cannot render off screen ({err}); on a machine without a display set MUJOCO_GL=egl (or osmesa) "
                     "before mujoco is imported"
                 ) from None
-            self._renderer_model = plant.model
+            self._model = plant.model
             self._camera = camera = mujoco.MjvCamera()
             mujoco.mjv_defaultFreeCamera(plant.model, camera)
             camera.azimuth, camera.elevation, camera.distance = 90.0, -10.0, 3.0  # deg, deg, m: the side view
         self._renderer.update_scene(plant.data, camera=self._camera)
         return self._renderer.render()
 
-    def close(self):
-        """Free the renderer (the environment can render again after it)."""
+    def close(self) -> None:
+        """Free the renderer (it is made again by the next frame)."""
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-
-    # ------------------------------------------------------------------------------------------ tsfnn
-
-    def trajectory(self):
-        """The episode so far as the :class:`tsfnn.Trajectory` ``simulate`` returns (its ``config`` the one that ran,
-        with the agent as its controller)."""
-        if self._sim is None:
-            raise RuntimeError("call reset() before trajectory()")
-        return self._sim.trajectory()
 
 
 def _tire_coefficients(changes, k: int) -> tuple[float, float]:
