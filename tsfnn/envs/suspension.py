@@ -50,6 +50,9 @@ beyond ``sim.divergence_limit``, MuJoCo's instability warning; ``info["divergenc
 (the sensor noise) becomes ``s`` and an ISO 8608 road's ``seed`` (its phases) ``s``, the i-th ISO 8608 stretch of a
 ``sequence`` road ``s + i`` (so that two stretches differ); ``s`` from 0 to 2**63 - 1 - the number of stretches.
 ``reset()`` without a seed keeps the experiment's seeds, so every episode is the same road.
+
+``gymnasium.make_vec("tsfnn/Suspension-v0", num_envs=N, ...)`` steps N such episodes at once
+(:mod:`tsfnn.envs.vector`), each sub-environment this environment's episode bit for bit.
 """
 
 from __future__ import annotations
