@@ -7,6 +7,9 @@ arrays with their ``_key`` masks, the next-step autoreset, and every sub-environ
 ``SyncVectorEnv`` over single environments and to one single environment with the same seed and actions.
 """
 
+import os
+import subprocess
+import sys
 import warnings
 from pathlib import Path
 
@@ -198,3 +201,25 @@ def test_reset_takes_an_int_a_list_or_a_mask_and_bad_input_is_an_error_naming_it
     assert err.value.key == "reward.w_comfrt"
     with pytest.raises(RuntimeError, match="reset"):
         SuspensionVectorEnv(2, PAPER, ROUGH).step(np.zeros((2, 1)))
+
+
+def test_rgb_array_renders_one_frame_per_sub_environment():
+    # In a fresh process: MuJoCo chooses its OpenGL platform (EGL here, no display) when it is imported.
+    code = (
+        "import gymnasium, numpy as np, tsfnn.envs\n"
+        f"envs = gymnasium.make_vec('tsfnn/Suspension-v0', 2, experiment={str(PAPER)!r},"
+        " overrides={'sim.duration': 0.05}, render_mode='rgb_array', width=320, height=240)\n"
+        "envs.reset()\n"
+        "envs.step(np.array([[0.5], [-0.5]], np.float32))\n"
+        "frames = envs.render()\n"
+        "print(len(frames), {(f.shape, f.dtype.name) for f in frames}, min(len(np.unique(f.reshape(-1, 3), axis=0))"
+        " for f in frames), sep=';')\n"
+        "envs.close()\n"
+    )
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    if r.returncode != 0 and ("EGL" in r.stderr or "OpenGL" in r.stderr):
+        pytest.skip(f"no off-screen OpenGL here: {r.stderr.strip().splitlines()[-1]}")
+    assert r.returncode == 0, r.stderr
+    count, kinds, colours = r.stdout.strip().split(";")
+    assert count == "2" and kinds == "{((240, 320, 3), 'uint8')}" and int(colours) > 10  # scenes, not blank frames
