@@ -23,6 +23,7 @@ from gymnasium.vector.utils import batch_space  # noqa: E402
 
 import tsfnn.envs  # noqa: E402, F401
 from tsfnn.config import ConfigError  # noqa: E402
+from tsfnn.controllers.contract import ContractError  # noqa: E402
 from tsfnn.envs.suspension import SuspensionEnv  # noqa: E402
 from tsfnn.envs.vector import SuspensionVectorEnv  # noqa: E402
 
@@ -191,8 +192,9 @@ def test_reset_takes_an_int_a_list_or_a_mask_and_bad_input_is_an_error_naming_it
         vec.reset(seed=[1, 2])
     with pytest.raises(ValueError, match="reset_mask"):
         vec.reset(options={"reset_mask": [True] * 3})
-    with pytest.raises(Exception, match="3 finite real number"):
-        vec.step(np.zeros((n + 1, 1)))
+    for bad in (np.zeros((n + 1, 1)), np.array([[0.0], [np.nan], [0.0]]), "0"):
+        with pytest.raises(ContractError, match="action must be 3 finite real number"):
+            vec.step(bad)
     for bad in (0, 2.0, True):
         with pytest.raises(ConfigError, match="^num_envs: must be a whole number"):
             SuspensionVectorEnv(bad, PAPER, ROUGH)
