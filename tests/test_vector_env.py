@@ -95,6 +95,23 @@ def test_every_sub_environment_is_syncvectorenvs_over_single_environments_bit_fo
     assert vec.metadata["autoreset_mode"] == sync.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
 
 
+def test_a_start_beyond_the_limit_terminates_every_first_step_as_in_syncvectorenv():
+    """The state at t = 0 is past the limit: reset records the divergence (one row advanced, none simulated), the
+    first step terminates with no rows (terms 0, the penalty of the 49 periods after it), the next one resets, and so on."""
+    n, overrides = 2, {**ROUGH, "sim.initial_state": [0.0, 0.0, 0.0, 0.08]}
+    vec = gymnasium.make_vec("tsfnn/Suspension-v0", n, experiment=PAPER, overrides=overrides)
+    sync = gymnasium.make_vec(
+        "tsfnn/Suspension-v0", n, vectorization_mode="sync", experiment=PAPER, overrides=overrides
+    )
+    actions = _actions(n, 6)
+    got = _run(vec, actions, seed=0)
+    for g, w in zip(got, _run(sync, actions, seed=0)):
+        _same(g, w)
+    assert got[0][0][:, 3].tolist() == [0.05, 0.05]  # dz_u clipped to the box
+    assert [s[2].tolist() for s in got[1:]] == [[True, True], [False, False]] * 3
+    assert got[1][1].tolist() == [-49 * 1e4] * 2 and got[1][4]["comfort"].tolist() == [0.0, 0.0]
+
+
 def test_a_sub_environments_episode_is_the_single_environments_with_its_seed_and_actions():
     """Sub-environment i, reset with seed 11 + i, against SuspensionEnv reset with 11 + i: every step's return and
     the trajectory, bit for bit, up to the end of its first episode; then the autoreset's episode against the
