@@ -97,7 +97,8 @@ def test_every_sub_environment_is_syncvectorenvs_over_single_environments_bit_fo
 
 def test_a_start_beyond_the_limit_terminates_every_first_step_as_in_syncvectorenv():
     """The state at t = 0 is past the limit: reset records the divergence (one row advanced, none simulated), the
-    first step terminates with no rows (terms 0, the penalty of the 49 periods after it), the next one resets, and so on."""
+    first step terminates with no rows (terms 0, the penalty of the 49 periods after it), the next one resets, and
+    so on."""
     n, overrides = 2, {**ROUGH, "sim.initial_state": [0.0, 0.0, 0.0, 0.08]}
     vec = gymnasium.make_vec("tsfnn/Suspension-v0", n, experiment=PAPER, overrides=overrides)
     sync = gymnasium.make_vec(
@@ -220,6 +221,10 @@ def test_reset_takes_an_int_a_list_or_a_mask_and_bad_input_is_an_error_naming_it
     assert err.value.key == "reward.w_comfrt"
     with pytest.raises(RuntimeError, match="reset"):
         SuspensionVectorEnv(2, PAPER, ROUGH).step(np.zeros((2, 1)))
+    half = SuspensionVectorEnv(2, PAPER, ROUGH)
+    half.reset(options={"reset_mask": np.array([True, False])})
+    with pytest.raises(RuntimeError, match="reset_mask left some out"):
+        half.step(np.zeros((2, 1)))
 
 
 def test_rgb_array_renders_one_frame_per_sub_environment():

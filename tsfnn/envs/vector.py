@@ -146,8 +146,8 @@ class SuspensionVectorEnv(gym.vector.VectorEnv):
         plant.u_max`` (N); one that ended at the last step is reset instead (the class docstring's autoreset).
         Returns ``(observations, rewards, terminations, truncations, infos)`` as the class docstring says."""
         episodes, n = self._episodes, self.num_envs
-        if episodes[0] is None:
-            raise RuntimeError("call reset() before step()")
+        if None in episodes:
+            raise RuntimeError("call reset() before step() (every sub-environment: a reset_mask left some out)")
         fractions = action_of(actions, (n, 1))[:, 0]  # finite real numbers only (the contract)
         restart = self._autoreset
         rewards = np.zeros(n)
@@ -174,12 +174,12 @@ class SuspensionVectorEnv(gym.vector.VectorEnv):
             rewards[going] = reward
             terminations[going] = terminated
             truncations[going] = truncated
-            t[going] = [i["t"] for i in info]
+            t[going] = [d["t"] for d in info]
             steps = np.zeros(n, dtype=bool)
             steps[going] = True
             for key in ("u_N", "comfort", "travel", "tire_load"):
                 column = np.zeros(n)
-                column[going] = [i[key] for i in info]
+                column[going] = [d[key] for d in info]
                 infos[key], infos[f"_{key}"] = column, steps.copy()
             if terminations.any():
                 ended = [(i, d) for i, d in zip(going, info) if "divergence" in d]
@@ -201,7 +201,7 @@ class SuspensionVectorEnv(gym.vector.VectorEnv):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render mode: make the environment with render_mode='rgb_array'")
             return None
-        if self._episodes[0] is None:
+        if None in self._episodes:
             raise RuntimeError("call reset() before render()")
         return tuple(scene.frame(e.sim.plant) for scene, e in zip(self._scenes, self._episodes))
 
