@@ -6,7 +6,7 @@ The three ways ``gymnasium.make_vec("tsfnn/Suspension-v0", num_envs=N, ...)`` st
 experiment (``experiments/paper.toml``, 20 s: no episode ends inside the timed steps, so no reset is timed):
 
 * ``vector_entry_point``: :class:`tsfnn.envs.vector.SuspensionVectorEnv`, the N episodes in one environment, their
-  rows through ``tsfnn.envs.vector._step_pack``;
+  rows in one MuJoCo model (``tsfnn.pack.SimulationPack``, one ``mj_step`` for the N cars);
 * ``sync``: Gymnasium's ``SyncVectorEnv`` over N single environments (``gymnasium.make``'s, one after the other);
 * ``async``: Gymnasium's ``AsyncVectorEnv``, N single environments in N worker processes (on this 2-core machine
   the workers share two cores, so it measures the pipes and the scheduling more than the stepping).
@@ -15,9 +15,7 @@ Each is made, reset (seed 0) and stepped a few times untimed (each process loads
 --steps vector steps are timed, --repeats times in turn (vector, sync, async, vector, ...: the same load for
 each); a row gives the median in wall time and, for the two that run in this thread, in its CPU time
 (``time.thread_time``, which other processes on a shared machine do not inflate), and the ratio to ``sync``. The
-target: ``vector_entry_point`` >= 3x ``sync`` at N = 64, which needs the pack's stepping (the N cars in one MuJoCo
-model, one ``mj_step`` for all) inside ``_step_pack``; until then ``_step_pack`` runs each episode's ``run_chunk``
-in turn and the figure printed is what that gives.
+target: ``vector_entry_point`` >= 3x ``sync`` at N = 64.
 """
 
 import argparse

@@ -306,6 +306,7 @@ class SimulationPack:
         loop.kerns[case] = kern
         loop.logs[case] = loop.logs_of(sim)
         loop.states[case] = 0.0
+        loop.x_reached[case] = sim.plant.state()  # where its run starts, as the loop reads it off the pack
         loop.stops[case] = 0
         sim._impl = _Member(loop, case)
 
@@ -390,6 +391,8 @@ class SimulationPack:
 
 class _Member:
     """A pack's case seen from its Simulation: its observation; its rows are stepped by the pack alone."""
+
+    packed = True  #: its rows run in the pack's model, not in its plant's (Simulation.state, show_state)
 
     def __init__(self, loop, case: int):
         self.loop, self.case = loop, case

@@ -312,6 +312,21 @@ class Simulation:
         the sample it will see; a new array (the plant's ``state_names``)."""
         return self._impl.observation(self.k)
 
+    def state(self) -> np.ndarray:
+        """The plant's state at row ``k`` (``state_names``), a new array: read where the rows run (a case of a pack
+        runs in the pack's model, not in its plant's)."""
+        return self._impl.observation(self.k) if getattr(self._impl, "packed", False) else self.plant.state()
+
+    def show_state(self) -> None:
+        """Put the state at row ``k`` and the road there into the plant's own model data (``mj_forward``): what a
+        renderer of ``plant`` shows; a no-op where the rows run in the plant itself."""
+        if not getattr(self._impl, "packed", False):
+            return
+        k = min(self.k, self.n_rows - 1)
+        self.plant.set_state(self.state())
+        self.plant.set_road(self.z_r[k], self.dz_r[k])
+        mujoco.mj_forward(self.plant.model, self.plant.data)
+
     def _coefficients(self, m: int) -> np.ndarray:
         """(m, 4 n_corners): the coefficients in force at each row (:meth:`plant.coefficient_vector` order)."""
         width = len(self._coef_from[0][1])

@@ -206,7 +206,7 @@ class SuspensionEnv(gym.Env):
 # One implementation of an episode for the single environment and the vector one (tsfnn.envs.vector): the rules every
 # episode of an environment shares (_Rules), the episode's set-up and the reading of its steps (_Episode), and the
 # step itself (step_episodes, observations) over a list of episodes, their rows run by a function given to it:
-# run_each here (each run's own run_chunk), the vector environment's _step_pack there.
+# run_each here (each run's own run_chunk), the vector environment's pack (tsfnn.envs.vector._Pack.advance) there.
 
 
 def action_space() -> gym.spaces.Box:
@@ -330,7 +330,7 @@ class _Episode:
         check = False
         if sim.divergence is None and sim.k < self.rules.n_rows:
             # (not the sensors' noise alone: that is inside the margin)
-            check = not np.all(np.abs(sim.plant.state()) <= self.rules.lim)
+            check = not np.all(np.abs(sim.state()) <= self.rules.lim)
         return obs, False, check
 
     def outcome(self, k0: int, k1: int, terms, obs: np.ndarray):

@@ -8,9 +8,10 @@ environment i's observations, rewards, terminations, truncations and ``info`` ar
 ``SuspensionEnv`` reset with the same seed and given the same actions, bit for bit (tests/test_vector_env.py).
 
 The sub-episodes are N :class:`tsfnn.sim.Simulation` runs built, observed and rewarded by the single environment's
-own code (``tsfnn.envs.suspension``: ``_Episode``, ``step_episodes``); their rows are run by one function,
-:func:`_step_pack`, which today runs each run's ``run_chunk`` in turn and is where a pack's stepping (the N quarter
-cars in one MuJoCo model, one ``mj_step`` for all) goes.
+own code (``tsfnn.envs.suspension``: ``_Episode``, ``step_episodes``); their rows run in one MuJoCo model
+(:class:`tsfnn.pack.SimulationPack`: the N quarter cars stepped by one ``mj_step``, each episode in its
+sub-environment's place, an autoreset's new episode put in where the last one was), or, with numba off or a
+non-ideal plant, each alone (``_Pack.advance`` is the one function that runs them).
 """
 
 from __future__ import annotations
@@ -41,19 +42,53 @@ from .suspension import (
 __all__ = ["SuspensionVectorEnv"]
 
 
-def _step_pack(sims: list[Simulation], k1s: list[int]) -> None:
-    """Advance each run ``sims[i]`` from its row ``sims[i].k`` to row ``k1s[i]`` or to its stop at a divergence.
+class _Pack:
+    """The sub-environments' runs in one MuJoCo model (:class:`tsfnn.pack.SimulationPack`), each episode in its
+    sub-environment's place (a new one put in by :meth:`place`), or, where they cannot share one (numba off, a
+    non-ideal plant), each run alone (:func:`tsfnn.envs.suspension.run_each`)."""
 
-    Contract: no run is done (``not sims[i].done``), ``sims[i].k < k1s[i] <= sims[i].n_rows``, and every run
-    advances by the same number of rows ``k1s[i] - sims[i].k`` (a control period, or one row to record a divergence
-    whose state is already beyond the limit); the rows reached may differ (an episode reset by the autoreset starts
-    at row 0 while the others go on). After it each run is at row ``k1s[i]`` (``sims[i].k``) or stopped at its
-    divergence (``sims[i].divergence``), its logs filled, bit for bit what its own ``run_chunk(k, k1s[i])`` gives
-    (:func:`tsfnn.envs.suspension.run_each`, the reference). Returns None.
+    def __init__(self):
+        self.pack = None
+        self.case: dict[int, int] = {}  # id(simulation) -> its case in the pack
 
-    Today it is that reference: each run's ``run_chunk`` in turn.
-    """
-    run_each(sims, k1s)
+    def place(self, episodes: list) -> None:
+        """The sub-environments' episodes, ``episodes[i]`` new where it is not the pack's case i's run."""
+        from ..pack import SimulationPack
+
+        sims = [e.sim for e in episodes]
+        if self.pack is None:
+            try:
+                self.pack = SimulationPack(sims)
+            except ValueError:  # each alone
+                self.pack = False
+        elif self.pack:
+            for i, sim in enumerate(sims):
+                if self.pack.sims[i] is not sim:
+                    self.pack.replace(i, sim)
+        self.case = {id(sim): i for i, sim in enumerate(sims)}
+
+    def advance(self, sims: list[Simulation], k1s: list[int]) -> None:
+        """Advance each run ``sims[i]`` from its row ``sims[i].k`` to row ``k1s[i]`` or to its stop at a divergence.
+
+        Contract: no run is done (``not sims[i].done``), ``sims[i].k < k1s[i] <= sims[i].n_rows``, and every run
+        advances by the same number of rows ``k1s[i] - sims[i].k`` (a control period, or one row to record a
+        divergence whose state is already beyond the limit); the rows reached may differ (an episode reset by the
+        autoreset starts at row 0 while the others go on). After it each run is at row ``k1s[i]`` (``sims[i].k``)
+        or stopped at its divergence (``sims[i].divergence``), its logs filled, bit for bit what its own
+        ``run_chunk(k, k1s[i])`` gives (:func:`tsfnn.envs.suspension.run_each`, the reference; the runs of the
+        other sub-environments do not move).
+        """
+        if not self.pack:
+            run_each(sims, k1s)
+            return
+        rows = {self.case[id(sim)]: k1 - sim.k for sim, k1 in zip(sims, k1s)}
+        while rows:  # a fault's row cuts the step (the pack steps to the first one)
+            self.pack.step(rows)
+            rows = {self.case[id(s)]: k1 - s.k for s, k1 in zip(sims, k1s) if not s.done and s.k < k1}
+
+    def close(self) -> None:
+        if self.pack:
+            self.pack.close()
 
 
 class SuspensionVectorEnv(gym.vector.VectorEnv):
@@ -114,6 +149,7 @@ class SuspensionVectorEnv(gym.vector.VectorEnv):
         self._scenes = [_Scene((height, width)) for _ in range(n)]
         self._obs = np.zeros((n, 4))
         self._autoreset = np.zeros(n, dtype=bool)
+        self._pack = _Pack()
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         """Start every sub-environment's episode (or those of ``options["reset_mask"]``), sub-environment i seeded
@@ -136,7 +172,10 @@ class SuspensionVectorEnv(gym.vector.VectorEnv):
         which = np.flatnonzero(mask).tolist()
         for i in which:
             self._episodes[i] = _Episode(self._rules, self._agents[i], seeds[i])
-        for i, obs in zip(which, observations([self._episodes[i] for i in which], _step_pack)):
+        if None not in self._episodes:
+            self._pack.place(self._episodes)
+        advance = self._pack.advance if None not in self._episodes else run_each
+        for i, obs in zip(which, observations([self._episodes[i] for i in which], advance)):
             self._obs[i] = obs
         self._autoreset[mask] = False
         return self._obs.copy(), {"t": np.zeros(n), "_t": mask.copy()}
@@ -158,7 +197,8 @@ class SuspensionVectorEnv(gym.vector.VectorEnv):
             again = np.flatnonzero(restart).tolist()
             for i in again:
                 episodes[i] = _Episode(self._rules, self._agents[i], None)
-            for i, obs in zip(again, observations([episodes[i] for i in again], _step_pack)):
+            self._pack.place(episodes)
+            for i, obs in zip(again, observations([episodes[i] for i in again], self._pack.advance)):
                 self._obs[i] = obs
             going = np.flatnonzero(~restart).tolist()
         else:
@@ -168,7 +208,7 @@ class SuspensionVectorEnv(gym.vector.VectorEnv):
             episode.act(fraction)
         infos = {}
         if stepped:
-            results = step_episodes(stepped, _step_pack)
+            results = step_episodes(stepped, self._pack.advance)
             obs, reward, terminated, truncated, info = zip(*results)
             self._obs[going] = obs
             rewards[going] = reward
@@ -203,12 +243,15 @@ class SuspensionVectorEnv(gym.vector.VectorEnv):
             return None
         if None in self._episodes:
             raise RuntimeError("call reset() before render()")
+        for e in self._episodes:
+            e.sim.show_state()  # a case of the pack: its state into its plant's own data, which the scene shows
         return tuple(scene.frame(e.sim.plant) for scene, e in zip(self._scenes, self._episodes))
 
     def close_extras(self, **kwargs) -> None:
-        """Free the renderers."""
+        """Free the renderers and the pack."""
         for scene in self._scenes:
             scene.close()
+        self._pack.close()
 
     def trajectory(self, i: int):
         """Sub-environment i's episode so far as the :class:`tsfnn.Trajectory` ``simulate`` returns (an episode that
