@@ -94,8 +94,8 @@ def main() -> None:
     print("\n".join(markdown.table(head, rows, align="lrrrrr")))
     ratio = cpu["sync"] / cpu["vector_entry_point"]
     print(
-        f"vector_entry_point / SyncVectorEnv: {ratio:.2f}x in CPU time (target >= 3x at N = 64, which needs the "
-        f"pack's stepping in tsfnn.envs.vector._step_pack); load average {os.getloadavg()[0]:.2f}"
+        f"vector_entry_point / SyncVectorEnv: {ratio:.2f}x in CPU time (target >= 3x at N = 64); "
+        f"load average {os.getloadavg()[0]:.2f}"
     )
 
 
