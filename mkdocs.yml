@@ -80,4 +80,5 @@ nav:
       - tsfnn: reference/tsfnn.md
       - tsfnn.batch: reference/batch.md
       - tsfnn.envs: reference/envs.md
+      - tsfnn.pack: reference/pack.md
       - The controller protocol: reference/controllers.md

@@ -60,9 +60,9 @@ _LAYOUT: set[str] = set()
 _SHARED_OPTIONS = ("timestep", "integrator", "gravity", "tolerance", "iterations", "solver")
 
 
-#: The batch's pack size by default (``tsfnn batch --pack``): at 16 cars a step costs about a third of a car's
-#: alone and a 64-car pack gains less than twice more (benchmarks/pack.py), while a batch's cases fill fewer packs.
 DEFAULT_PACK = 16
+"""The batch's pack size by default (``tsfnn batch --pack``): at 16 cars a step costs about a third of a car's alone
+and a 64-car pack gains less than twice more (``benchmarks/pack.py``), while a batch's cases fill fewer packs."""
 
 
 def prefix(k: int) -> str:
@@ -322,6 +322,7 @@ class SimulationPack:
 
     @property
     def done(self) -> bool:
+        """Every case simulated to its last row, or stopped."""
         return all(s.done for s in self.sims)
 
     def run_chunk(self, k1: int) -> int:
@@ -411,9 +412,22 @@ def _numba_on() -> bool:
 
 
 def simulate_pack(configs: Sequence, progress: Callable[[float], None] | None = None) -> list:
-    """The trajectories of ``configs`` (experiments that share a pack: :func:`pack_key`), stepped in one MuJoCo
-    model; each is :func:`tsfnn.simulate`'s, bit for bit. After MuJoCo's instability warning in the pack
-    (:class:`tsfnn.sim.PackReset`), or when the cases cannot share a model, each runs alone."""
+    """The trajectories of ``configs`` stepped in one MuJoCo model, each :func:`tsfnn.simulate`'s bit for bit.
+
+    Parameters
+    ----------
+    configs
+        Resolved experiments that can share a pack (equal :func:`pack_key`: the same vehicle, ideal plant, time
+        step, integrator, control period, duration and controller type); when they cannot, each runs alone.
+    progress
+        Called with the fraction done (0..1) of the pack, as ``simulate``'s.
+
+    Returns
+    -------
+    list of Trajectory
+        In the order of ``configs``. After MuJoCo's instability warning in the pack (it resets the whole model:
+        :class:`tsfnn.sim.PackReset`) every case runs again alone.
+    """
     from .sim import PackReset, Simulation, simulate
 
     sims = []

@@ -63,6 +63,7 @@ def _resolved_sweep_toml(
     keep,
     case_timeout_s: float | None = None,
     out_dir: Path | None = None,
+    pack: int = 1,
 ) -> str:
     # file and base relative to the sweep's folder, dir that folder from the batch folder, when under it
     where = sweep_paths(sweep.path, sweep.base, out_dir)
@@ -83,6 +84,7 @@ def _resolved_sweep_toml(
             "address": address,
             "keep": keep,
             "case_timeout_s": case_timeout_s,
+            "pack": pack,  # cases stepped in one MuJoCo model, at most (tsfnn.pack): the rows do not depend on it
         },
         "provenance": shareable(provenance(started=True), None, out_dir or Path()),  # TSFNN_HOST
     }
@@ -209,9 +211,7 @@ def run_batch(
     the result has ``interrupted = True``.
     """
     t0 = time.perf_counter()
-    plan = _plan(sweep, Path(out_dir), engine, workers, address, resume, keep, case_timeout_s, mp_start_method)
-    if not isinstance(pack, int) or isinstance(pack, bool) or pack < 1:
-        raise ConfigError("--pack", f"must be a whole number of cases >= 1, got {pack!r}")
+    plan = _plan(sweep, Path(out_dir), engine, workers, address, resume, keep, case_timeout_s, mp_start_method, pack)
     with folder_lock(plan.out_dir):  # one process per batch folder, from the resume's read to the last row
         # Everything up to the Ray connection only reads: a bad --address must leave the folder as it was.
         if resume:
@@ -231,7 +231,7 @@ def run_batch(
             bar = Progress("batch", len(sweep.cases), unit="cases", enabled=progress, initial=len(finished))
             folder = _BatchFolder(plan, finished, bar)
             folder.open()
-            lost, interrupted = folder.run(todo, ray, pack)
+            lost, interrupted = folder.run(todo, ray)
     return BatchResult(
         total=len(sweep.cases),
         done=folder.done,
@@ -258,6 +258,7 @@ class _Plan:
     keep_of: dict[str, str | None]  # case id -> what that case keeps
     case_timeout_s: float | None
     mp_start_method: str
+    pack: int = DEFAULT_PACK  # cases stepped in one MuJoCo model, at most
 
     @property
     def cases_dir(self) -> Path:
@@ -268,8 +269,12 @@ class _Plan:
         return self.out_dir / "results.parquet"
 
 
-def _plan(sweep, out_dir, engine, workers, address, resume, keep, case_timeout_s, mp_start_method) -> _Plan:
+def _plan(
+    sweep, out_dir, engine, workers, address, resume, keep, case_timeout_s, mp_start_method, pack=DEFAULT_PACK
+) -> _Plan:
     """The checked arguments of run_batch (ConfigError naming the argument otherwise); nothing is written."""
+    if not isinstance(pack, int) or isinstance(pack, bool) or pack < 1:
+        raise ConfigError("--pack", f"must be a whole number of cases >= 1, got {pack!r}")
     keep_of = {c.case_id: keep if keep is not None else c.keep for c in sweep.cases}  # --keep overrides the file
     kept = set(keep_of.values())
     most = "recordings" if "recordings" in kept else ("trajectories" if "trajectories" in kept else None)
@@ -278,7 +283,7 @@ def _plan(sweep, out_dir, engine, workers, address, resume, keep, case_timeout_s
     timeout = _check_timeout(case_timeout_s, "--case-timeout") if case_timeout_s is not None else sweep.case_timeout_s
     if mp_start_method not in ("forkserver", "spawn"):
         raise ConfigError("mp_start_method", f"must be 'forkserver' or 'spawn', got {mp_start_method!r}")
-    return _Plan(sweep, out_dir, engine, workers, address, resume, most, keep_of, timeout, mp_start_method)
+    return _Plan(sweep, out_dir, engine, workers, address, resume, most, keep_of, timeout, mp_start_method, pack)
 
 
 def _check_same_sweep(sweep: Sweep, out_dir: Path) -> None:
@@ -374,18 +379,25 @@ class _BatchFolder:
         atomic_write_text(
             plan.out_dir / "sweep.resolved.toml",
             _resolved_sweep_toml(
-                self.sweep, plan.engine, plan.workers, plan.address, plan.keep, plan.case_timeout_s, plan.out_dir
+                self.sweep,
+                plan.engine,
+                plan.workers,
+                plan.address,
+                plan.keep,
+                plan.case_timeout_s,
+                plan.out_dir,
+                plan.pack,
             ),
         )
         self.flush()
 
-    def run(self, todo: list[Case], ray, pack: int = 1) -> tuple[int, bool]:
-        """Run ``todo`` on the plan's engine, in packs of up to ``pack`` cases; returns (cases lost, interrupted).
-        The table is whole at the end."""
+    def run(self, todo: list[Case], ray) -> tuple[int, bool]:
+        """Run ``todo`` on the plan's engine, in packs of up to ``plan.pack`` cases; returns (cases lost,
+        interrupted). The table is whole at the end."""
         plan = self.plan
         interrupted = False
         n_workers = plan.workers or (os.cpu_count() or 1)
-        tasks = packed_tasks(todo, min(pack, max(1, -(-len(todo) // n_workers))))  # no worker left idle
+        tasks = packed_tasks(todo, min(plan.pack, max(1, -(-len(todo) // n_workers))))  # no worker left idle
         try:
             with signals_as_interrupts(sigterm=True):  # SIGTERM (a scheduler, ``kill``) stops it as Ctrl-C does
                 if tasks and plan.engine == "local":
