@@ -80,8 +80,9 @@ def _whole_process(cases: int, rounds: int, controller: str, pack: int | None) -
     model = ROOT / "models" / "quarter_car.xml"
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p))
     print(
-        f"whole process, paper scenario ({paper.sim.duration:g} s, {n} steps per case), {cases} cases of {controller}, "
-        f"1 worker, --pack {pack or 'default'}, {rounds} alternating rounds; load average {os.getloadavg()[0]:.2f} before"
+        f"whole process, paper scenario ({paper.sim.duration:g} s, {n} steps per case), {cases} cases of "
+        f"{controller}, 1 worker, --pack {pack or 'default'}, {rounds} alternating rounds; "
+        f"load average {os.getloadavg()[0]:.2f} before"
     )
     batch_s, bare_s = [], []
     with tempfile.TemporaryDirectory(prefix="tsfnn-bench-") as tmp:
