@@ -149,6 +149,8 @@ def _alive(pid: int) -> bool:
 
 
 # ------------------------------------------------------------------------------------- worker deaths, local pool
+# Each case alone (pack=1): how a death is charged to one case. A pack's deaths (its cases again alone, only the
+# culprit charged) are tested in tests/test_pack.py.
 
 
 @pytest.mark.parametrize(
@@ -158,7 +160,7 @@ def test_a_worker_that_dies_costs_an_attempt_to_its_own_case_only(tmp_path, how,
     cases = [("bad1", how), ("good1", "none"), ("bad2", how), ("good2", "none"), ("good3", "none"), ("good4", "none")]
     sweep = load_sweep(_sweep(tmp_path, cases))
     out = tmp_path / "out"
-    result = run_batch(sweep, out, workers=2, progress=False)
+    result = run_batch(sweep, out, workers=2, progress=False, pack=1)
     rows = _rows(out)
     assert set(rows) == {tag for tag, _ in cases}  # every case a row: none lost
     for tag in ("good1", "good2", "good3", "good4"):
@@ -204,7 +206,7 @@ def test_a_worker_killed_from_outside_costs_only_its_case(tmp_path):
     killer = threading.Thread(target=lambda: killed.extend(_kill_when_waiting(tmp_path, kills, stop)))
     killer.start()
     try:
-        result = run_batch(sweep, out, workers=2, progress=False)
+        result = run_batch(sweep, out, workers=2, progress=False, pack=1)
     finally:
         stop.set()
         killer.join()
@@ -223,7 +225,7 @@ def test_case_timeout_ends_a_compute_that_never_returns(tmp_path):
     sweep = load_sweep(_sweep(tmp_path, cases, extra="case_timeout_s = 0.5"))
     out = tmp_path / "out"
     t0 = time.monotonic()
-    result = run_batch(sweep, out, workers=2, progress=False)
+    result = run_batch(sweep, out, workers=2, progress=False, pack=1)
     elapsed = time.monotonic() - t0
     rows = _rows(out)
     assert rows["hang"]["status"] == "error" and rows["hang"]["error"].startswith("timed out: case_timeout_s = 0.5 s")

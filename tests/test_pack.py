@@ -347,3 +347,19 @@ def test_a_pack_past_its_time_runs_its_cases_alone_and_only_the_culprit_times_ou
     assert rows["good1"]["status"] == rows["good2"]["status"] == "ok"
     assert rows["stuck"]["status"] == "error" and rows["stuck"]["error"].startswith("timed out")
     assert _runs_of(tmp_path) == {"good1": 2, "good2": 2, "stuck": 2}
+
+
+@needs_numba
+@pytest.mark.ray
+@pytest.mark.slow
+def test_on_ray_a_pack_whose_process_dies_runs_its_cases_alone_and_charges_only_the_culprit(tmp_path):
+    pytest.importorskip("ray")
+    cases = [("good1", "none", ""), ("bad", "segv", ""), ("good2", "none", "")]
+    sweep = _packed_sweep(tmp_path, cases)
+    out = tmp_path / "out"
+    result = run_batch(sweep, out, engine="ray", workers=1, pack=4, progress=False)
+    rows = _rows_of(out)
+    assert rows["good1"]["status"] == rows["good2"]["status"] == "ok"
+    assert rows["bad"]["status"] == "error" and rows["bad"]["error"].endswith("killed by SIGSEGV (signal 11))")
+    assert _runs_of(tmp_path) == {"good1": 2, "good2": 2, "bad": 4}
+    assert (result.total, result.done, result.failed) == (3, 3, 1)
