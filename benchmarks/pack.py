@@ -1,11 +1,17 @@
 """What a pack saves: the cost of one physics step per car, K quarter cars in one model against one car alone.
 
     python benchmarks/pack.py [--cases 1 4 16 64] [--steps 4000] [--repeats 3]
+    python benchmarks/pack.py --loop [--controllers passive skyhook lqr tsfnn backstepping] [--cases 1 16 64]
 
 For each K: K paper quarter cars (models/quarter_car.xml, Table 1) packed by ``tsfnn.pack.pack_models``, stepped
 ``--steps`` times with each car's road joint written before each step (one numpy write for all K), against the same
 number of steps of one car alone (its road written the same way) measured in the same round, best of
 ``--repeats``. Prints us a step per car and the ratio to the single car (below 1: the pack is cheaper per car).
+
+``--loop``: the closed loop itself, K paper cases (``experiments/paper.toml``, ``--steps`` rows) of each controller
+in one ``tsfnn.pack.SimulationPack`` (the compiled loop with its case axis: road, state, controller, logs), against
+the bare loop of one car alone in the same round; prints us a row per case and the ratio (the model and the pack
+built before the clock starts).
 """
 
 from __future__ import annotations
@@ -16,7 +22,8 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
@@ -36,12 +43,52 @@ def _loop_s(model, road_q: np.ndarray, road_v: np.ndarray, z: np.ndarray) -> flo
     return time.perf_counter() - t0
 
 
+def _loop_table(args) -> None:
+    from tsfnn import markdown
+    from tsfnn.config import load_experiment
+    from tsfnn.pack import SimulationPack
+    from tsfnn.sim import Simulation
+
+    z = 0.01 * np.sin(np.arange(args.steps) * 0.01)
+    car = QuarterCar(PlantConfig(), SimConfig())
+    one_q, one_v = np.array([car.qpos_adr["road"]]), np.array([car.dof_adr["road"]])
+    duration = args.steps * SimConfig().dt
+    rows = []
+    for name in args.controllers:
+        config = load_experiment(
+            ROOT / "experiments" / "paper.toml", [f"controller.type={name}", f"sim.duration={duration}"]
+        )
+        Simulation(config).run()  # imports, kernels loaded
+        for k in args.cases:
+            packed, alone = [], []
+            for _ in range(args.repeats):
+                pack = SimulationPack([Simulation(config) for _ in range(k)])
+                t0 = time.perf_counter()
+                pack.run()
+                packed.append(time.perf_counter() - t0)
+                pack.close()
+                alone.append(_loop_s(car.model, one_q, one_v, z))
+            p_us, a_us = min(packed) / args.steps / k * 1e6, min(alone) / args.steps * 1e6
+            rows.append([name, k, f"{p_us:.2f}", f"{a_us:.2f}", f"{p_us / a_us:.2f}"])
+    head = ["controller", "cases in the pack", "us a row per case", "bare loop, one car (us a step)", "ratio"]
+    print("\n".join(markdown.table(head, rows, align="lrrrr")))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", type=int, nargs="+", default=[1, 4, 16, 64])
+    ap.add_argument("--cases", type=int, nargs="+", default=None)
     ap.add_argument("--steps", type=int, default=4000)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--loop", action="store_true", help="the closed loop of K cases in a SimulationPack")
+    ap.add_argument("--controllers", nargs="+", default=["passive", "skyhook", "lqr", "tsfnn", "backstepping"])
     args = ap.parse_args(argv)
+    if args.loop:
+        args.cases = args.cases or [1, 16, 64]
+        print(f"load average {os.getloadavg()[0]:.2f}; {args.steps} rows of 0.5 ms (RK4), best of {args.repeats}")
+        _loop_table(args)
+        print(f"load average {os.getloadavg()[0]:.2f}")
+        return 0
+    args.cases = args.cases or [1, 4, 16, 64]
     z = 0.01 * np.sin(np.arange(args.steps) * 0.01)  # m, a road under every car
     car = QuarterCar(PlantConfig(), SimConfig())
     one_q, one_v = np.array([car.qpos_adr["road"]]), np.array([car.dof_adr["road"]])

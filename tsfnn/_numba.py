@@ -57,9 +57,8 @@ import numba  # noqa: E402
 import numpy as np  # noqa: E402
 
 # The loop's call of a Python controller (PyCompute) holds the GIL, as the whole loop does: not a concern here.
-warnings.filterwarnings(
-    "ignore", message="Code running in object mode won't allow parallel execution", category=numba.NumbaWarning
-)
+_OBJECT_MODE = ".*Code running in object mode won't allow parallel execution"  # after numba's colour codes
+warnings.filterwarnings("ignore", message=_OBJECT_MODE, category=numba.NumbaWarning)
 from numba.extending import overload  # noqa: E402
 
 # --------------------------------------------------------------------------------------------- a vehicle's corners
