@@ -239,13 +239,16 @@ class SensorConfig:
     """``[sensors]``: the controller sees a measured state, not the true one.
 
     Each sample: y = quantize(x + noise), noise ~ N(0, noise_std^2) per state from a Generator seeded by sim.seed.
-    Arrays are per state [z_s, dz_s, z_u, dz_u] in m, m/s, m, m/s. The measured path is on when ``enabled`` or
-    any strength is non-zero (``enabled = true`` at zero strength is the identity, for tests).
+    Arrays are per state of the vehicle, in its state order and units: the quarter car's [z_s, dz_s, z_u, dz_u] (m,
+    m/s, m, m/s); the half car's 8 and the full car's 14 (``STATE_NAMES``: [z, theta(, phi), z_u_c ...] and their
+    rates in m, rad, m and m/s, rad/s, m/s), where the default (four zeros) is zero for every state. The measured
+    path is on when ``enabled`` or any strength is non-zero (``enabled = true`` at zero strength is the identity,
+    for tests).
     """
 
     enabled: bool = False
-    noise_std: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # m, m/s, m, m/s (standard deviation)
-    quantization: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # m, m/s, m, m/s (resolution); 0 = none
+    noise_std: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)  # per state, its unit (standard deviation)
+    quantization: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)  # per state, its unit (resolution); 0 = none
     delay: float = 0.0  # s, latency from sampling to the controller
     sample_period: float = 0.0  # s, a multiple of sim.dt; 0 = sampled at every control step
 
@@ -399,15 +402,39 @@ class MismatchConfig:
     static tire load (m_s + m_us) g of eq. (2) are the truth's: the states are deviations from the equilibrium of
     the car that is driven."""
 
-    m_s_factor: float = 1.0  # 1, truth m_s / [plant] m_s
-    m_us_factor: float = 1.0  # 1, truth m_us / [plant] m_us
+    m_s_factor: float = 1.0  # 1, truth m_s / [plant] m_s (a vehicle's: / [vehicle] m_s)
+    m_us_factor: float = 1.0  # 1, truth m_us / [plant] m_us (a vehicle's: every wheel's)
+    I_xx_factor: float = 1.0  # 1, truth I_xx / [vehicle] I_xx (the full car's roll inertia)
+    I_yy_factor: float = 1.0  # 1, truth I_yy / [vehicle] I_yy (the half and full car's pitch inertia)
 
     def validate(self) -> None:
-        require_positive(self, "m_s_factor", "m_us_factor")  # (non-finite numbers are refused when read)
+        require_positive(
+            self, "m_s_factor", "m_us_factor", "I_xx_factor", "I_yy_factor"
+        )  # non-finite: refused when read
+
+    def resolved_keys(self) -> tuple[str, ...]:
+        """The mass factors; the inertia factors only when set (a quarter car's resolved config reads as before)."""
+        return ("m_s_factor", "m_us_factor") + tuple(
+            k for k in ("I_xx_factor", "I_yy_factor") if getattr(self, k) != 1.0
+        )
 
     @property
     def active(self) -> bool:
-        return self.m_s_factor != 1.0 or self.m_us_factor != 1.0
+        return any(getattr(self, f.name) != 1.0 for f in dataclasses.fields(self))
+
+    def truth_vehicle(self, vehicle: VehicleConfig) -> VehicleConfig:
+        """``vehicle`` with its sprung mass, every wheel's mass and the inertias multiplied (``vehicle`` itself when
+        there is no mismatch)."""
+        if not self.active:
+            return vehicle
+        return dataclasses.replace(
+            vehicle,
+            m_s=vehicle.m_s * self.m_s_factor,
+            m_us_front=vehicle.m_us_front * self.m_us_factor,
+            m_us_rear=vehicle.m_us_rear * self.m_us_factor,
+            I_xx=vehicle.I_xx * self.I_xx_factor,
+            I_yy=vehicle.I_yy * self.I_yy_factor,
+        )
 
     def truth(self, plant: PlantConfig) -> PlantConfig:
         """``plant`` with its masses multiplied (``plant`` itself when there is no mismatch)."""
@@ -452,6 +479,17 @@ def _default_controller():
 STATE_LENGTH = {"quarter_car": 4, "half_car": 8, "full_car": 14}
 
 
+def _state_names(kind: str) -> tuple[str, ...]:
+    if kind == "quarter_car":
+        return ("z_s", "dz_s", "z_u", "dz_u")
+    q = ("z", "theta", "phi")[: 2 if kind == "half_car" else 3] + tuple(f"z_u_{c}" for c in CORNERS[kind])
+    return q + tuple(f"d{s}" for s in q)
+
+
+#: Each vehicle's state in order (the plant's ``state_names``; ``[sensors]`` arrays are per state in this order).
+STATE_NAMES = {kind: _state_names(kind) for kind in STATE_LENGTH}
+
+
 @dataclass(frozen=True)
 class ExperimentConfig:
     """A whole experiment: what :func:`tsfnn.sim.simulate` needs, nothing else."""
@@ -474,6 +512,12 @@ class ExperimentConfig:
         """The plant that is simulated: ``[plant]`` with the ``[mismatch]`` factors (what the controllers are
         designed on is ``plant``)."""
         return self.mismatch.truth(self.plant)
+
+    @property
+    def truth_vehicle(self) -> VehicleConfig:
+        """The half or full car that is simulated: ``[vehicle]`` with the ``[mismatch]`` factors (what the
+        controllers are designed on is ``vehicle``)."""
+        return self.mismatch.truth_vehicle(self.vehicle)
 
     def resolved_keys(self) -> tuple[str, ...]:
         """Every section; ``[vehicle]`` only for a half or full car (a quarter car's resolved config is unchanged),
@@ -550,6 +594,15 @@ class ExperimentConfig:
                     ),
                 )
         if kind == "quarter_car":
+            for name in ("noise_std", "quantization"):
+                value = getattr(self.sensors, name)
+                require(len(value) == 4, f"sensors.{name}", f"must have 4 items, got {len(value)}")
+            for name in ("I_xx_factor", "I_yy_factor"):
+                require(
+                    getattr(self.mismatch, name) == 1.0,
+                    f"mismatch.{name}",
+                    "means nothing for the quarter car (it has no pitch or roll; leave it out)",
+                )
             # it drives on the left track: a right-track feature would never reach it, yet be listed as an event
             stack = [("road", self.road)]
             while stack:
@@ -574,11 +627,23 @@ class ExperimentConfig:
                     f"must be the road's speed ({road.speed!r} m/s: the rear wheels follow the front ones on the same "
                     f"road), got {speed!r}",
                 )
-        for name in ("actuator", "sensors", "tire", "suspension", "mismatch"):
+        require(
+            self.tire.model != "rolling",
+            "tire.model",
+            f'"rolling" is the quarter car\'s only, for now; the {kind} has "tendon" and "contact"',
+        )
+        require(
+            kind != "half_car" or self.mismatch.I_xx_factor == 1.0,
+            "mismatch.I_xx_factor",
+            "means nothing for the half_car (it has no roll; leave it out)",
+        )
+        for name in ("noise_std", "quantization"):
+            value = getattr(self.sensors, name)
             require(
-                getattr(self, name) == type(getattr(self, name))(),
-                name,
-                f"the {kind} has the ideal plant only (the non-ideal sections are the quarter car's, for now)",
+                len(value) == n_state or value == SensorConfig().noise_std,
+                f"sensors.{name}",
+                f"must have {n_state} items for the {kind}, one per state {', '.join(STATE_NAMES[kind])}, "
+                f"got {len(value)}",
             )
 
 

@@ -90,6 +90,18 @@ _INTEGRATORS = {
 }
 
 
+def edit_actuator(act, actuator: ActuatorConfig, sim: SimConfig) -> None:
+    """Give the motor ``act`` (an :class:`mujoco.MjsActuator` of a spec) the lag and the dead time of ``actuator``
+    (module docstring); the quarter car's one and every corner's of a vehicle (:mod:`tsfnn.vehicles`)."""
+    if actuator.time_constant > 0:
+        act.dyntype = mujoco.mjtDyn.mjDYN_FILTER  # d(act)/dt = (ctrl - act) / tau; force = gain * act, gain 1
+        act.dynprm[0] = actuator.time_constant
+    if actuator.delay > 0:
+        act.delay = actuator.delay
+        act.nsample = int(math.ceil(actuator.delay / sim.dt - 1e-9)) + 2  # samples back to t - delay, and a spare
+        act.interp = 0  # zero-order hold: the command is piecewise constant anyway
+
+
 class QuarterCar(MujocoPlant):
     """The MuJoCo quarter car, parameterised by a :class:`PlantConfig`: the vehicle of one corner
     (:class:`tsfnn.vehicle_interface.Plant`).
@@ -218,14 +230,7 @@ class QuarterCar(MujocoPlant):
     ) -> mujoco.MjModel:
         """The MJCF edited for the non-ideal sections, compiled (``na`` and the history buffer are fixed here)."""
         spec = mujoco.MjSpec.from_file(str(model_path))
-        act = spec.actuator("active_force")
-        if actuator.time_constant > 0:
-            act.dyntype = mujoco.mjtDyn.mjDYN_FILTER  # d(act)/dt = (ctrl - act) / tau; force = gain * act, gain 1
-            act.dynprm[0] = actuator.time_constant
-        if actuator.delay > 0:
-            act.delay = actuator.delay
-            act.nsample = int(math.ceil(actuator.delay / sim.dt - 1e-9)) + 2  # samples back to t - delay, and a spare
-            act.interp = 0  # zero-order hold: the command is piecewise constant anyway
+        edit_actuator(spec.actuator("active_force"), actuator, sim)
         if tire.model in ("contact", "rolling"):
             for g in ("wheel_contact", "road_surface"):
                 spec.geom(g).contype = 1

@@ -70,9 +70,17 @@ from .interrupts import from_signal
 from .plant import COEFFICIENTS
 from .road import make_road
 from .rolling_tire import RollingRoad
-from .trajectory import BUMP_COLUMN, COLUMNS, MEASURED_COLUMNS, Divergence, Trajectory, vehicle_columns
+from .trajectory import (
+    BUMP_COLUMN,
+    COLUMNS,
+    MEASURED_COLUMNS,
+    Divergence,
+    Trajectory,
+    measured_columns,
+    vehicle_columns,
+)
 from .vehicle_interface import CORNER_TRACK, corner_column, tire_load_N, vehicle_type
-from .vehicles import make_plant
+from .vehicles import design_plant, make_plant
 
 #: Trajectory, Divergence and the column names live in tsfnn.trajectory; re-exported here, where runs come from.
 __all__ = ["Simulation", "simulate", "Trajectory", "Divergence", "COLUMNS", "MEASURED_COLUMNS", "BUMP_COLUMN"]
@@ -154,7 +162,9 @@ class Simulation:
         compile0 = _compile_time()
         self.config = config
         sim_cfg, plant_cfg = config.sim, config.plant  # the nominal plant, what the controller is designed on
-        self.plant = plant = make_plant(config)  # the truth: the quarter car's [plant] with the [mismatch] masses
+        self.plant = plant = make_plant(config)  # the truth: [plant] or [vehicle] with the [mismatch] factors
+        # what a vehicle's controllers are designed on: the nominal [vehicle] (the truth itself when it is that)
+        nominal = design_plant(config) if config.mismatch.active and plant.TYPE != "quarter_car" else plant
         one_corner = len(plant.corner_names) == 1  # the quarter car: its controller is a quarter car's itself
         # a vehicle's two tracks are track_front apart; the quarter car drives on the left one alone
         road = make_road(config.road, None if vehicle_type(config) == "quarter_car" else config.vehicle.track_front)
@@ -171,11 +181,11 @@ class Simulation:
                     controller = build_controller(config.controller, plant_cfg, sim_cfg.control_period)
                 elif whole:  # designed on the whole vehicle (its build_vehicle)
                     module = sys.modules[type(config.controller).__module__]
-                    controller = module.build_vehicle(config.controller, plant, sim_cfg.control_period)
+                    controller = module.build_vehicle(config.controller, nominal, sim_cfg.control_period)
                 else:  # each corner's quarter-car controller on its corner
                     controller = PerCorner(
                         lambda p, T: build_controller(config.controller, p, T),
-                        plant,
+                        nominal,
                         sim_cfg.control_period,
                         type_name=config.controller.TYPE,
                     )
@@ -371,12 +381,13 @@ class Simulation:
         static = plant.static_tire_loads_N
         z_r, dz_r = _columns(self.z_r, m), _columns(self.dz_r, m)
         u_cmd, u = _columns(logs.u_cmd, m), _columns(logs.u, m)
+        F_z = _columns(logs.F_z, m) if logs.F_z is not None else None
         for i, (c, (zs, dzs, zu, dzu)) in enumerate(zip(plant.corner_names, plant.corner_state_columns(x))):
             corner = {"z_s": zs, "dz_s": dzs, "z_u": zu, "dz_u": dzu, "z_r": z_r[i], "dz_r": dz_r[i]}
             corner.update(u_cmd=u_cmd[i], u=u[i])
             K = {k: coef[:, 4 * i + j] for j, k in enumerate(COEFFICIENTS)}
             if logs.F_z is not None:  # measured by MuJoCo: the contact's normal force, never negative
-                corner["F_z"] = logs.F_z[:m]
+                corner["F_z"] = F_z[i]
             else:
                 corner["F_z"] = tire_load_N(static[i], K["K_t"], K["C_t"], zu, z_r[i], dzu, dz_r[i])
             corner.update(K)
@@ -563,38 +574,52 @@ class _PythonChunks:
         act, sen = cfg.actuator, cfg.sensors
         self.rate = act.rate_limit is not None
         self.slew = act.rate_limit * dt if self.rate else 0.0  # N per physics step
-        self.slewed = 0.0  # ctrl_{k-1}: the actuator starts at rest
+        self.slewed = 0.0 if self.single else [0.0] * n_act  # ctrl_{k-1} per actuator: the actuators start at rest
         if plant.contact_tire:
-            logs.F_z = np.empty(n)
+            logs.F_z = np.empty(n) if self.single else np.empty((n_act, n)).T  # per corner, column-major
         self.sensing = sen.active
         if self.sensing:
+            n_x = len(plant.state_adr)
             ps = int(round(sen.sample_period / dt)) if sen.sample_period > 0 else sim.every  # rows per sample
             self.ps = ps
             n_samples = (n - 1) // ps + 1
+            # per state: a vehicle's default (four zeros) is zero for every state (tsfnn.config.SensorConfig)
+            per_state = lambda v: np.asarray(v if len(v) == n_x else np.zeros(n_x), dtype=float)  # noqa: E731
             rng = np.random.default_rng(cfg.sim.seed)  # the run's one Generator: sensor noise is its only use here
-            self.noise = rng.standard_normal((n_samples, 4)) * np.asarray(sen.noise_std)  # (n_samples, 4)
-            self.quant = np.asarray(sen.quantization)
+            self.noise = rng.standard_normal((n_samples, n_x)) * per_state(sen.noise_std)  # (n_samples, n_x)
+            self.quant = per_state(sen.quantization)
             self.quantized = bool(np.any(self.quant > 0))
             self.q_safe = np.where(self.quant > 0, self.quant, 1.0)
-            self.samples = np.empty((n_samples, 4))
+            self.samples = np.empty((n_samples, n_x))
             self.taken = -1  # the last sample taken
             # Sample seen at each row: the latest taken at or before t_k - delay (sample 0 before that).
             self.seen = np.floor(np.maximum(sim.t - sen.delay, 0.0) / (ps * dt) + 1e-9).astype(np.int64)  # (n,)
-            self.sadr = np.array(plant.state_sensor_adr)
-            meas = np.empty((4, n)).T
-            for i, c in enumerate(MEASURED_COLUMNS):
+            # the quarter car reads its jointpos/jointvel sensors; a vehicle its state (qpos, qvel) itself
+            self.sadr = np.array(plant.state_sensor_adr) if self.single else None
+            meas = np.empty((n_x, n)).T
+            for i, c in enumerate(measured_columns(plant.TYPE)):
                 logs.extra[c] = meas[:, i]
             self.meas = meas
-        self.bumps = plant.bump_sensor_adr >= 0
+        self.bumps = plant.bump_stops
         if self.bumps:  # after the measured columns: the trajectory's column order (tsfnn.trajectory)
-            logs.extra[BUMP_COLUMN] = np.empty(n)
+            if self.single:
+                logs.extra[BUMP_COLUMN] = np.empty(n)
+            else:
+                bump = np.empty((n_act, n)).T
+                for i, c in enumerate(plant.corner_names):
+                    logs.extra[corner_column(BUMP_COLUMN, c)] = bump[:, i]
+                self.bump_rows = bump
 
     def _sample(self, j: int) -> None:
         """Take sample j at the current state (module docstring, 3')."""
-        model, data = self.sim.plant.model, self.sim.plant.data
-        mujoco.mj_sensorPos(model, data)  # jointpos, jointvel read x_k now (sensordata is otherwise a step old)
-        mujoco.mj_sensorVel(model, data)
-        v = data.sensordata[self.sadr] + self.noise[j]
+        plant = self.sim.plant
+        model, data = plant.model, plant.data
+        if self.sadr is None:  # a vehicle: x_k is its qpos, qvel
+            v = plant.state() + self.noise[j]
+        else:
+            mujoco.mj_sensorPos(model, data)  # jointpos, jointvel read x_k now (sensordata is otherwise a step old)
+            mujoco.mj_sensorVel(model, data)
+            v = data.sensordata[self.sadr] + self.noise[j]
         if self.quantized:
             v = np.where(self.quant > 0, np.round(v / self.q_safe) * self.q_safe, v)
         self.samples[j] = v
@@ -646,7 +671,10 @@ class _PythonChunks:
         F_z_log, bumps = logs.F_z, self.bumps
         contact = F_z_log is not None
         if bumps:
-            bump_log = logs.extra[BUMP_COLUMN]
+            if single:
+                bump_log = logs.extra[BUMP_COLUMN]
+            else:
+                bump_log, travel_adr = self.bump_rows, plant.travel_sensor_adr
         if sensing:
             ps, seen, samples, meas = self.ps, self.seen, self.samples, self.meas
         divergence = None
@@ -710,9 +738,16 @@ class _PythonChunks:
                     divergence = Divergence(float(t[k]), xs, _BAD_QACC, state_names=names)
                     break
             if rate:
-                du = u - slewed
-                slewed = slewed + slew if du > slew else (slewed - slew if du < -slew else u)
-                ctrl[0] = slewed
+                if single:
+                    du = u - slewed
+                    slewed = slewed + slew if du > slew else (slewed - slew if du < -slew else u)
+                    ctrl[0] = slewed
+                else:  # each actuator its own slew
+                    slewed = [
+                        s + slew if v - s > slew else (s - slew if v - s < -slew else v)
+                        for s, v in zip(slewed, u.tolist())
+                    ]
+                    ctrl[act] = slewed
             step(model, data)
             xs_log.append(xs)
             acc_log.append(sensordata[acc_sel] if single else read_sensors(bs))
@@ -723,7 +758,11 @@ class _PythonChunks:
                 if bumps:
                     # tendonlimitfrc is the limit's magnitude; a stretched suspension (L_a = z_s - z_u > 0) is
                     # pulled together (the chassis down: < 0), a compressed one pushed apart
-                    bump_log[k] = -sensordata[bump_adr] if xs[0] > xs[2] else sensordata[bump_adr]
+                    if single:
+                        bump_log[k] = -sensordata[bump_adr] if xs[0] > xs[2] else sensordata[bump_adr]
+                    else:  # each corner's L_a_c = z_s_c - z_u_c from its tendonpos sensor at t_k
+                        f = sensordata[bump_adr]
+                        bump_log[k] = np.where(sensordata[travel_adr] > 0, -f, f)
         else:
             k = k1
         if xs_log:  # the rows stepped: k0 .. k0 + len - 1

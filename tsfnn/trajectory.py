@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import CORNERS
+from .config import CORNERS, STATE_NAMES
 from .vehicle_interface import vehicle_type
 
 __all__ = [
@@ -24,6 +24,7 @@ __all__ = [
     "STATE_COLUMNS",
     "CORNER_COLUMNS",
     "vehicle_columns",
+    "measured_columns",
     "unit_of",
 ]
 
@@ -63,6 +64,15 @@ def unit_of(column: str) -> str:
     if head and corner in CORNERS["full_car"] + CORNERS["half_car"]:
         return unit_of(head)
     raise KeyError(column)
+
+
+def measured_columns(kind: str) -> tuple[str, ...]:
+    """The columns ``[sensors]`` adds: the state the controller saw, one per state of the vehicle (its unit):
+    :data:`MEASURED_COLUMNS` for the quarter car, ``<state>_meas`` for each of a half or full car's states
+    (``z_meas``, ``theta_meas``, ``z_u_fl_meas``, ..., ``dz_u_rr_meas``)."""
+    if kind == "quarter_car":
+        return MEASURED_COLUMNS
+    return tuple(f"{s}_meas" for s in STATE_NAMES[kind])
 
 
 def vehicle_columns(kind: str) -> tuple[tuple[str, ...], dict[str, str]]:

@@ -49,8 +49,17 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from .config import CORNERS, PlantConfig, SimConfig, VehicleConfig
-from .plant import _INTEGRATORS, COEFFICIENTS, QuarterCar
+from .config import (
+    CORNERS,
+    ActuatorConfig,
+    PlantConfig,
+    SensorConfig,
+    SimConfig,
+    SuspensionConfig,
+    TireConfig,
+    VehicleConfig,
+)
+from .plant import _INTEGRATORS, _ROAD_MASS, COEFFICIENTS, IMPEDANCE, QuarterCar, edit_actuator
 from .vehicle_interface import MODEL_FILES, MujocoPlant, corner_positions, static_loads_N, tire_radius_m
 
 __all__ = [
@@ -72,22 +81,39 @@ class _Vehicle(MujocoPlant):
     (:class:`tsfnn.vehicle_interface.Plant`); :class:`HalfCar` and :class:`FullCar` fix which.
 
     Args:
-        vehicle: the ``[vehicle]`` values, the single source of truth for masses, geometry, springs, dampers.
+        vehicle: the ``[vehicle]`` values, the single source of truth for masses, geometry, springs, dampers (the
+            truth's: a ``[mismatch]`` is applied by the caller, :func:`make_plant`).
         sim: time step and integrator.
         model_path: the MJCF file (default ``models/<type>.xml``).
+        actuator, sensors, tire, suspension: the non-ideal plant, at every corner (module docstring); with every
+            one at its default the model is compiled from the file exactly as before.
     """
 
     TYPE = ""
     #: the chassis' coordinates (their rates follow in the state)
     chassis_names: tuple[str, ...] = ()
     corner_names: tuple[str, ...] = ()
-    #: no contact tire, no bump stops: the vehicles have the ideal plant (config.py refuses the non-ideal sections)
-    contact_tire = False
-    bump_stops = False
 
-    def __init__(self, vehicle: VehicleConfig, sim: SimConfig | None = None, model_path: str | Path | None = None):
+    def __init__(
+        self,
+        vehicle: VehicleConfig,
+        sim: SimConfig | None = None,
+        model_path: str | Path | None = None,
+        *,
+        actuator: ActuatorConfig | None = None,
+        sensors: SensorConfig | None = None,
+        tire: TireConfig | None = None,
+        suspension: SuspensionConfig | None = None,
+    ):
         sim = sim or SimConfig()
         self.config = vehicle
+        actuator, sensors = actuator or ActuatorConfig(), sensors or SensorConfig()
+        tire, suspension = tire or TireConfig(), suspension or SuspensionConfig()
+        if tire.model == "rolling":
+            raise ValueError(f'the {self.TYPE} has the "tendon" and "contact" tires only')
+        self.contact_tire = tire.model == "contact"
+        self.bump_stops = suspension.travel_limit is not None
+        nonideal = not actuator.ideal or sensors.active or self.contact_tire or self.bump_stops
         corners = self.corner_names
         n_ch, n_c = len(self.chassis_names), len(corners)
         self.n_dof = n = n_ch + n_c
@@ -130,8 +156,11 @@ class _Vehicle(MujocoPlant):
         self.J_u[:, n_ch:] = np.eye(n_c)
         self.mass_diag = np.concatenate([[self.m_body], self.inertia, self.m_us])
 
-        self.model_path = str(model_path or MODELS[self.TYPE])  #: the MJCF file the model was compiled from
-        self.model = m = mujoco.MjModel.from_xml_path(self.model_path)
+        self.model_path = path = str(model_path or MODELS[self.TYPE])  #: the MJCF file the model was compiled from
+        if nonideal:
+            self.model = m = self._compile_nonideal(path, sim, actuator, tire, suspension)
+        else:
+            self.model = m = mujoco.MjModel.from_xml_path(path)  # the ideal plant, exactly as the file says
         self.data = mujoco.MjData(m)
         ids = lambda kind, names: [mujoco.mj_name2id(m, kind, s) for s in names]  # noqa: E731
         jnt = mujoco.mjtObj.mjOBJ_JOINT
@@ -194,14 +223,99 @@ class _Vehicle(MujocoPlant):
         self.acceleration_sel = list(self.acceleration_adr)  # the loop reads sensordata[acceleration_sel], a copy
         #: the wheel radius (m), the first tire cylinder's in the model file
         self.wheel_radius_m = tire_radius_m(m, self.TYPE)
-        #: the force sensors of the quarter car's non-ideal plant: none here
-        self.force_sensor_adr = self.tire_sensor_adr = self.bump_sensor_adr = -1
+        #: sensordata addresses of the non-ideal plant's force sensors, one per corner (-1 where there are none):
+        #: the applied actuator forces, the contact tires' normal forces, the bump stops' forces and the
+        #: suspension lengths L_a_c (which side of the stop a corner is on)
+        every_corner = lambda kind, on: [sensor(f"{kind}_{c}") for c in corners] if on else -1  # noqa: E731
+        self.force_sensor_adr = every_corner("active_force_applied", nonideal)
+        self.tire_sensor_adr = every_corner("tire_load", self.contact_tire)
+        self.bump_sensor_adr = every_corner("bump_stop_force", self.bump_stops)
+        self.travel_sensor_adr = every_corner("suspension_length", self.bump_stops)
+        if self.contact_tire:
+            self._wheel_geoms = ids(mujoco.mjtObj.mjOBJ_GEOM, [f"wheel_contact_{c}" for c in corners])
+            # Effective mass of each tire contact, 1 / (J M^-1 J^T): the wheel against its (very heavy) road.
+            self._contact_mass = 1.0 / (1.0 / self.m_us + 1.0 / _ROAD_MASS)
+        if self.contact_tire or self.bump_stops:
+            m.opt.tolerance = 0.0  # as the quarter car's (tsfnn.plant): Newton until it stops improving
 
         self.coefficients = {c: {} for c in corners}
         for c in corners:
             i = corners.index(c)
             self.set_coefficients(c, **{k: float(self.nominal[k][i]) for k in COEFFICIENTS})
         self.reset()
+
+    def _compile_nonideal(
+        self, path: str, sim: SimConfig, actuator: ActuatorConfig, tire: TireConfig, suspension: SuspensionConfig
+    ) -> mujoco.MjModel:
+        """The MJCF edited for the non-ideal plant at every corner, compiled (the quarter car's edits of
+        :mod:`tsfnn.plant`, per corner): each motor's lag and dead time and an ``actuatorfrc`` sensor
+        ``active_force_applied_c``; with the contact tire a frictionless sphere ``wheel_contact_c`` on each wheel
+        against a box ``road_surface_c`` on its road (each pair its own contact bit, so that no wheel meets another
+        road) and a ``touch`` sensor ``tire_load_c``; with bump stops a range on each suspension tendon with the
+        direct solref of its effective mass 1 / (J_a_c M^-1 J_a_c^T), a ``tendonlimitfrc`` sensor
+        ``bump_stop_force_c`` and a ``tendonpos`` sensor ``suspension_length_c``."""
+        spec = mujoco.MjSpec.from_file(path)
+        corners = self.corner_names
+
+        def add_sensor(name, kind, objtype, objname):
+            sen = spec.add_sensor()
+            sen.name, sen.type, sen.objtype, sen.objname = name, kind, objtype, objname
+
+        for c in corners:
+            edit_actuator(spec.actuator(f"active_force_{c}"), actuator, sim)
+            add_sensor(
+                f"active_force_applied_{c}",
+                mujoco.mjtSensor.mjSENS_ACTUATORFRC,
+                mujoco.mjtObj.mjOBJ_ACTUATOR,
+                f"active_force_{c}",
+            )
+        radius = float(spec.geom(f"tire_{corners[0]}").size[0])  # the wheels' cylinders (m)
+        for i, c in enumerate(corners):
+            if tire.model == "contact":
+                wheel = spec.body(f"wheel_{c}")
+                g = wheel.add_geom()
+                g.name, g.type, g.size = f"wheel_contact_{c}", mujoco.mjtGeom.mjGEOM_SPHERE, [radius, 0, 0]
+                g.contype, g.conaffinity, g.condim, g.priority, g.group = 1 << i, 0, 1, 1, 3
+                g.friction = [0, 0, 0]
+                g.solimp = [IMPEDANCE, IMPEDANCE, 0.001, 0.5, 2.0]
+                site = wheel.add_site()
+                site.name, site.type, site.size, site.pos = (
+                    f"tire_patch_{c}",
+                    mujoco.mjtGeom.mjGEOM_SPHERE,
+                    [0.12, 0, 0],
+                    [0, 0, -radius],
+                )
+                road = spec.body(f"road_{c}")
+                r = road.add_geom()
+                r.name, r.type, r.size, r.pos = (
+                    f"road_surface_{c}",
+                    mujoco.mjtGeom.mjGEOM_BOX,
+                    [0.40, 0.15, 0.02],
+                    [0, 0, -0.02],
+                )
+                r.contype, r.conaffinity, r.condim, r.priority, r.group = 0, 1 << i, 1, 0, 3
+                r.friction = [0, 0, 0]
+                add_sensor(f"tire_load_{c}", mujoco.mjtSensor.mjSENS_TOUCH, mujoco.mjtObj.mjOBJ_SITE, f"tire_patch_{c}")
+            if suspension.travel_limit is not None:
+                ten = spec.tendon(f"suspension_{c}")
+                ten.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+                ten.range = [-suspension.travel_limit, suspension.travel_limit]  # L_a_c, 0 at equilibrium
+                m_eff = 1.0 / float(np.sum(self.J_a[i] ** 2 / self.mass_diag))
+                ten.solref_limit = [-suspension.bump_stiffness / m_eff, -suspension.bump_damping / m_eff]
+                ten.solimp_limit = [IMPEDANCE, IMPEDANCE, 0.001, 0.5, 2.0]
+                add_sensor(
+                    f"bump_stop_force_{c}",
+                    mujoco.mjtSensor.mjSENS_TENDONLIMITFRC,
+                    mujoco.mjtObj.mjOBJ_TENDON,
+                    f"suspension_{c}",
+                )
+                add_sensor(
+                    f"suspension_length_{c}",
+                    mujoco.mjtSensor.mjSENS_TENDONPOS,
+                    mujoco.mjtObj.mjOBJ_TENDON,
+                    f"suspension_{c}",
+                )
+        return spec.compile()
 
     # ----------------------------------------------------------------------------------------- state
 
@@ -242,6 +356,17 @@ class _Vehicle(MujocoPlant):
             self.coefficients[corner][key] = float(value)
             susp = key.endswith("_a")
             t = (self.tendon_a if susp else self.tendon_t)[i]
+            if not susp and self.contact_tire:  # the contact carries the tire, as the quarter car's (tsfnn.plant)
+                g = self._wheel_geoms[i]
+                m.tendon_stiffness[t] = 0.0
+                m.tendon_damping[t] = 0.0
+                m.tendon_lengthspring[t, :] = 0.0
+                if key == "K_t":
+                    m.geom_solref[g, 0] = -value / self._contact_mass[i]
+                    m.geom_margin[g] = (1.0 - IMPEDANCE) * self.static_tire_loads_N[i] / value
+                else:
+                    m.geom_solref[g, 1] = -value / self._contact_mass[i]
+                continue
             if key.startswith("K"):
                 m.tendon_stiffness[t] = value
                 preload = (self.static_suspension_loads_N if susp else self.static_tire_loads_N)[i]
@@ -329,6 +454,22 @@ def make_plant(config):
         return QuarterCar(
             config.truth_plant, config.sim, actuator=config.actuator, tire=config.tire, suspension=config.suspension
         )
+    return {"half_car": HalfCar, "full_car": FullCar}[kind](
+        config.truth_vehicle,
+        config.sim,
+        actuator=config.actuator,
+        sensors=config.sensors,
+        tire=config.tire,
+        suspension=config.suspension,
+    )
+
+
+def design_plant(config):
+    """The plant the controllers of ``config`` are designed on: the vehicle of :func:`make_plant` without the
+    ``[mismatch]`` (the nominal ``[vehicle]``, ideal); None for the quarter car (its controllers take ``[plant]``)."""
+    kind = config.vehicle.type
+    if kind == "quarter_car":
+        return None
     return {"half_car": HalfCar, "full_car": FullCar}[kind](config.vehicle, config.sim)
 
 
