@@ -216,7 +216,8 @@ class FaultConfig:
 class ActuatorConfig:
     """``[actuator]``: the force does not appear the instant it is asked for.
 
-    command -> saturation +-u_max -> rate limit (per physics step) -> dead time -> first-order lag -> force.
+    command -> saturation +-u_max -> rate limit (per physics step) -> dead time -> first-order lag -> force; on a
+    half or full car the same at every corner's actuator, each its own.
     """
 
     time_constant: float = 0.0  # s, first-order lag tau (MuJoCo dyntype="filter"); 0 = none. Hydraulic: ~1/60 s
@@ -271,7 +272,8 @@ class TireConfig:
     """``[tire]``: ``tendon`` is eq. (1)'s bilateral spring-damper; ``contact`` a unilateral MuJoCo contact with
     the same K_t and C_t while in contact, so the wheel can leave the road (F_z = 0, never negative); ``rolling``
     the contact tire on the locus of a wheel of ``radius`` rolling over the profile (:mod:`tsfnn.rolling_tire`)
-    instead of the profile under the contact centre."""
+    instead of the profile under the contact centre. The half and full car have ``tendon`` and ``contact`` at every
+    corner (``rolling`` is refused by name there)."""
 
     model: Literal["tendon", "contact", "rolling"] = "tendon"
     radius: float = 0.30  # m, the rolling tire's wheel (the models' wheel); only model = "rolling" has one
@@ -288,7 +290,8 @@ class TireConfig:
 
 @dataclass(frozen=True)
 class SuspensionConfig:
-    """``[suspension]``: bump stops at |z_s - z_u| = travel_limit from static equilibrium (a MuJoCo tendon limit)."""
+    """``[suspension]``: bump stops at |z_s - z_u| = travel_limit from static equilibrium (a MuJoCo tendon limit), at
+    every corner of a half or full car."""
 
     travel_limit: float | None = None  # m; none = unlimited travel
     bump_stiffness: float = 200000.0  # N/m, about 10 K_a: a stiff rubber jounce/rebound stop
