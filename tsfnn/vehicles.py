@@ -40,6 +40,11 @@ The accelerations (trajectory columns ddz, ddtheta, ddphi) are MuJoCo sensors at
 acceleration, which a rotation metric weighs. With the roll hinge nested in the pitch one, its world y component is
 the pitch acceleration ddtheta exactly and its x component ddphi cos(theta) - dphi dtheta sin(theta), the roll
 acceleration to second order in the angles.
+
+The non-ideal plant (``[actuator]``, ``[sensors]``, ``[tire] model = "contact"``, ``[suspension]`` bump stops;
+``docs/fidelity.md``) is the quarter car's (:mod:`tsfnn.plant`) at every corner, edited into the MJCF with
+:class:`mujoco.MjSpec` before compiling (``_Vehicle._compile_nonideal``); ``[mismatch]`` gives the truth's
+``[vehicle]`` (:func:`make_plant`) while the controllers are designed on the nominal one (:func:`design_plant`).
 """
 
 from __future__ import annotations
