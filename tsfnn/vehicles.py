@@ -71,6 +71,7 @@ __all__ = [
     "HalfCar",
     "FullCar",
     "make_plant",
+    "design_plant",
     "vehicle_matrices",
     "MODELS",
     "trajectory_state",
