@@ -348,3 +348,19 @@ def test_the_controllers_run_on_the_non_ideal_full_car(controller):
             assert np.abs(tr[f"u_{c}"]).max() > 0.0
             assert np.abs(np.diff(tr[f"u_{c}"])).max() <= 2e5 * 0.0005 + 1e-9  # the rate limit, per actuator
             assert not np.array_equal(tr[f"u_{c}"], tr[f"u_cmd_{c}"])  # the lag and dead time between
+
+
+def test_a_non_ideal_vehicle_run_folder_has_its_columns_with_units_and_runs_again(tmp_path):
+    from tsfnn.config import load_experiment
+    from tsfnn.runfolder import write_run
+    from tsfnn.tablemeta import read_table_metadata
+
+    cfg = scenario("full_car", duration=0.05, **EVERYTHING)
+    traj = simulate(cfg)
+    write_run(traj, cfg, tmp_path / "run", figures=False)
+    units, _ = read_table_metadata(tmp_path / "run" / "trajectory.parquet")
+    assert tuple(units) == traj.column_names
+    assert units["theta_meas"] == "rad" and units["dz_u_rr_meas"] == "m/s" and units["F_bump_rl"] == "N"
+    resolved = (tmp_path / "run" / "config.resolved.toml").read_text()
+    assert "I_xx_factor = 1.1" in resolved
+    assert load_experiment(tmp_path / "run" / "config.resolved.toml") == cfg  # it runs again as it ran

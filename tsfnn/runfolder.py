@@ -43,7 +43,7 @@ from .metrics import compute_metrics
 from .provenance import git_commit, provenance, shareable
 from .sim import COLUMNS, Trajectory
 from .tablemeta import TRAJECTORY_UNITS, annotate, float64_column
-from .trajectory import vehicle_columns
+from .trajectory import unit_of, vehicle_columns
 
 __all__ = ["write_run", "check_run_folder", "RUN_FILES", "provenance", "git_commit", "trajectory_table", "json_safe"]
 
@@ -78,6 +78,8 @@ def trajectory_table(traj: Trajectory, config: ExperimentConfig | None = None, l
     identity = run_identity(config, label) if config is not None else {}
     if traj.vehicle_type != "quarter_car":  # a half or full car: its own columns (tsfnn.trajectory.vehicle_columns)
         names, units = vehicle_columns(traj.vehicle_type)
+        names += tuple(c for c in traj.column_names if c not in units)  # its non-ideal plant's, in their order
+        units = {**units, **{c: unit_of(c) for c in names if c not in units}}
         table = pa.Table.from_arrays([float64_column(traj.columns[c]) for c in names], names=list(names))
         return annotate(table, units, **identity)
     names = COLUMNS + tuple(c for c in traj.column_names if c not in COLUMNS)
