@@ -81,6 +81,7 @@ def test_the_table_scripts_refuse_a_folder_that_is_not_their_batch_in_one_line(t
     run_batch(load_sweep(tmp_path / "s.toml"), other, workers=1, progress=False)
     for script, *args in (
         ("full_car_table.py",),
+        ("full_car_nonideal_table.py",),
         ("fidelity_tables.py",),
         ("robustness.py", "--seeds-table"),
         ("robustness.py", "--mismatch-table"),
