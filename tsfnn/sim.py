@@ -751,23 +751,31 @@ class _PythonChunks:
             step(model, data)
             xs_log.append(xs)
             acc_log.append(sensordata[acc_sel] if single else read_sensors(bs))
-            if not ideal:
+            if single and not ideal:  # (a vehicle's: from its sensordata rows at the block's end)
                 u_log[k] = sensordata[frc_adr]  # the force applied at t_k (actuatorfrc: evaluated at the step's start)
                 if contact:
                     F_z_log[k] = sensordata[tire_adr]
                 if bumps:
                     # tendonlimitfrc is the limit's magnitude; a stretched suspension (L_a = z_s - z_u > 0) is
                     # pulled together (the chassis down: < 0), a compressed one pushed apart
-                    if single:
-                        bump_log[k] = -sensordata[bump_adr] if xs[0] > xs[2] else sensordata[bump_adr]
-                    else:  # each corner's L_a_c = z_s_c - z_u_c from its tendonpos sensor at t_k
-                        f = sensordata[bump_adr]
-                        bump_log[k] = np.where(sensordata[travel_adr] > 0, -f, f)
+                    bump_log[k] = -sensordata[bump_adr] if xs[0] > xs[2] else sensordata[bump_adr]
         else:
             k = k1
         if xs_log:  # the rows stepped: k0 .. k0 + len - 1
-            logs.x[k0 : k0 + len(xs_log)] = xs_log
-            logs.acc[k0 : k0 + len(acc_log)] = acc_log if single else np.array(acc_log)[:, acc_sel]
+            rows = slice(k0, k0 + len(xs_log))
+            logs.x[rows] = xs_log
+            if single:
+                logs.acc[rows] = acc_log
+            else:  # a vehicle's sensordata at the start of each step: accelerations, and the non-ideal forces
+                sensed = np.array(acc_log)
+                logs.acc[rows] = sensed[:, acc_sel]
+                if not ideal:
+                    u_log[rows] = sensed[:, frc_adr]  # the forces applied (actuatorfrc)
+                    if contact:
+                        F_z_log[rows] = sensed[:, tire_adr]
+                    if bumps:  # against each corner's L_a_c = z_s_c - z_u_c (its tendonpos sensor), as above
+                        f = sensed[:, bump_adr]
+                        bump_log[rows] = np.where(sensed[:, travel_adr] > 0, -f, f)
         # each control row's command held over its period: one slice per control row in a short block (an
         # environment's chunk of a control period or two), else each row of the periods at once
         if len(control_rows) <= 64:
