@@ -411,9 +411,8 @@ class MismatchConfig:
     I_yy_factor: float = 1.0  # 1, truth I_yy / [vehicle] I_yy (the half and full car's pitch inertia)
 
     def validate(self) -> None:
-        require_positive(
-            self, "m_s_factor", "m_us_factor", "I_xx_factor", "I_yy_factor"
-        )  # non-finite: refused when read
+        # (non-finite numbers are refused when read)
+        require_positive(self, "m_s_factor", "m_us_factor", "I_xx_factor", "I_yy_factor")
 
     def resolved_keys(self) -> tuple[str, ...]:
         """The mass factors; the inertia factors only when set (a quarter car's resolved config reads as before)."""
