@@ -364,3 +364,16 @@ def test_a_non_ideal_vehicle_run_folder_has_its_columns_with_units_and_runs_agai
     resolved = (tmp_path / "run" / "config.resolved.toml").read_text()
     assert "I_xx_factor = 1.1" in resolved
     assert load_experiment(tmp_path / "run" / "config.resolved.toml") == cfg  # it runs again as it ran
+
+
+def test_a_mismatched_vehicle_in_a_pack_is_its_run_alone_bit_for_bit():
+    from tsfnn.pack import SimulationPack, simulate_pack
+
+    mismatch = {"m_s_factor": 1.3, "m_us_factor": 0.9, "I_xx_factor": 1.2, "I_yy_factor": 0.8}
+    cfgs = [scenario("full_car", duration=0.3, mismatch=m) for m in ({}, mismatch)]
+    SimulationPack([Simulation(c) for c in cfgs])  # they share one model (else simulate_pack runs each alone)
+    for cfg, packed in zip(cfgs, simulate_pack(cfgs)):
+        alone = simulate(cfg)
+        for c in alone.column_names:
+            assert alone[c].tobytes() == packed[c].tobytes(), c
+    assert simulate(cfgs[0])["z"].tobytes() != simulate(cfgs[1])["z"].tobytes()
