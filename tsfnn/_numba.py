@@ -29,7 +29,9 @@ index pickles the kernel's type, and a later process without that kind's module 
 10 s: :func:`compiling` prints an honest line on stderr and measures it, so that it is not counted as simulation
 time.
 
-The loop (:func:`closed_loop`): rows k0 .. k1 - 1 of ``tsfnn.sim``'s ideal loop (the steps of its docstring) with
+The loop (:func:`closed_loop`): rows of ``tsfnn.sim``'s ideal loop (the steps of its docstring) for the cases of one
+MuJoCo model (a pack, ``tsfnn.pack``: each case at its own row, one ``mj_step`` for all; a run alone is the pack of
+one, given as tuples of one, a pack as typed lists) with
 MuJoCo's ``mj_step`` called from the C library the bindings loaded, and the kernel's step called directly: the same
 operations in the same order on the same memory (``data.qpos`` etc. are views of MuJoCo's arrays), so the trajectory
 is bit for bit the Python loop's (tests/test_fastloop.py). ``mj_step`` is called without the bindings' wrapper, so a

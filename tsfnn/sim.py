@@ -30,7 +30,9 @@ grid, ``hinf``'s linear law, the Gymnasium environment's held action: ``compiled
 the same loop compiled whole with MuJoCo's ``mj_step`` (:func:`tsfnn._numba.closed_loop`): the same steps in the same
 order on the same memory, bit for bit the Python rows (tests/test_fastloop.py); the T-S FNN's paper run about 1.5x
 the bare physics loop instead of 1.9x (benchmarks/closed_loop.py), hinf's about 1.0x instead of 1.85x.
-``TSFNN_NUMBA=0`` turns numba off.
+``TSFNN_NUMBA=0`` turns numba off. The compiled loop has a case axis: it steps the cases of one MuJoCo model, each
+at its own row (a pack, :mod:`tsfnn.pack`; a run alone is the pack of one), and in a pack a Python controller is
+called from it (:class:`PythonCall`: the Python loop's control step, bit for bit).
 
 The non-ideal plant (``[actuator]``, ``[sensors]``, ``[tire]``, ``[suspension]``; ``docs/fidelity.md``) adds to the
 Python loop:

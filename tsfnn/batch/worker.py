@@ -180,7 +180,7 @@ def run_pack(task, on_event: Callable[..., None] | None = None) -> list[tuple[st
                 records.update(alone([case]))
         if packed:
             try:
-                pack = SimulationPack(sims)
+                pack = ran = SimulationPack(sims)
             except ValueError:
                 pack = None
             if pack is None:
@@ -201,6 +201,8 @@ def run_pack(task, on_event: Callable[..., None] | None = None) -> list[tuple[st
                     pack.run(watch)
                 except (PackReset, _CaseTimeout):
                     pack = None
+                finally:
+                    ran.close()  # its Python controllers' calls forgotten (the process serves more tasks)
                 for s in sims:
                     s.close()
                 if pack is None:
