@@ -93,6 +93,10 @@ def test_every_sub_environment_is_syncvectorenvs_over_single_environments_bit_fo
     assert terminated[:, 0].sum() > 10 and not terminated[:, 1].any() and ends[:, 1].sum() == 2
     assert terminated[:, 2:].any() and not ends.all(axis=1).any()
     assert vec.metadata["autoreset_mode"] == sync.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    # the sub-environments' rows ran in one MuJoCo model where the plant is ideal, else each alone
+    from tsfnn.pack import SimulationPack
+
+    assert isinstance(vec.unwrapped._pack.pack, SimulationPack) == (overrides is ROUGH)
 
 
 def test_a_start_beyond_the_limit_terminates_every_first_step_as_in_syncvectorenv():

@@ -49,7 +49,6 @@ import glob
 import os
 import sys
 import time
-import warnings
 from collections import namedtuple
 from contextlib import contextmanager
 
@@ -57,10 +56,6 @@ _IMPORT_T0 = time.perf_counter()
 
 import numba  # noqa: E402
 import numpy as np  # noqa: E402
-
-# The loop's call of a Python controller (PyCompute) holds the GIL, as the whole loop does: not a concern here.
-_OBJECT_MODE = ".*Code running in object mode won't allow parallel execution"  # after numba's colour codes
-warnings.filterwarnings("ignore", message=_OBJECT_MODE, category=numba.NumbaWarning)
 from numba.extending import overload  # noqa: E402
 
 # --------------------------------------------------------------------------------------------- a vehicle's corners
@@ -171,7 +166,7 @@ def commands(kern, t, x, u_prev, u_cmd):
     raise TypeError("commands is called from compiled code only")
 
 
-@overload(commands, jit_options={"nogil": True})
+@overload(commands)  # called from compiled code only: a nogil would change nothing, and PyCompute's call holds the GIL
 def _commands(kern, t, x, u_prev, u_cmd):
     if getattr(kern, "instance_class", None) is PyCompute:
 
