@@ -803,6 +803,47 @@ def test_a_finished_case_reaches_the_table_at_the_next_tick(tmp_path, monkeypatc
     assert pq.read_table(out / "results.parquet").column("case_id").to_pylist() == [case.case_id]
 
 
+def _table_rewrites(folder_path: Path, monkeypatch, n_cases: int) -> tuple[int, float, float]:
+    """A batch of ``n_cases`` rows, one every 20 ms on a fake clock, whose table rewrite costs 50 us a row on that
+    clock (what the real one costs; its sink is fake): (rows written in all, s of rewrites, s of the batch)."""
+    from tsfnn.batch import run as batch_run
+    from tsfnn.progress import Progress
+
+    folder_path.mkdir()
+    sweep = load_sweep(write_sweep(folder_path, f"repeats = {n_cases}\nseed_keys = [\"sim.seed\"]\n"))
+    clock, written = [0.0], {"rows": 0, "s": 0.0}
+
+    def fake_write(path, rows, override_keys, seed_keys):
+        written["rows"] += len(rows)
+        written["s"] += 50e-6 * len(rows)
+        clock[0] += 50e-6 * len(rows)
+
+    monkeypatch.setattr(batch_run.time, "perf_counter", lambda: clock[0])
+    monkeypatch.setattr(batch_run, "_write_results", fake_write)
+    plan = batch_run._plan(sweep, folder_path / "out", "local", 1, None, False, None, None, "forkserver")
+    folder = batch_run._BatchFolder(plan, {}, Progress("batch", len(sweep), unit="cases", enabled=False))
+    folder.open()
+    for case in sweep.cases:
+        clock[0] += 0.02
+        folder.add_row({"case_id": case.case_id, "status": "ok"})  # ticks, as the engines do after each record
+    folder.flush()  # the end of the batch
+    assert written["rows"] >= n_cases and folder.done == n_cases
+    return written["rows"], written["s"], clock[0]
+
+
+def test_the_results_table_costs_time_linear_in_the_cases(tmp_path, monkeypatch):
+    """Rewritten whole, the table must be rewritten less often as it grows: at most 1/21 of the batch's time goes
+    to it however many cases (plus the last rewrite), and the rows written per case level off. A rewrite every
+    second would take 17 % of an 8000-case batch's time here and write 7.6 times the rows per case of 1000 cases."""
+    from tsfnn.batch import run as batch_run
+
+    figures = {n: _table_rewrites(tmp_path / str(n), monkeypatch, n) for n in (1000, 8000)}
+    for n, (rows, write_s, total_s) in figures.items():
+        assert write_s <= total_s / (1 + batch_run._REWRITE_SPACING) + 50e-6 * n, (n, write_s, total_s)
+    per_case = {n: rows / n for n, (rows, _, _) in figures.items()}
+    assert per_case[8000] < 2.5 * per_case[1000], per_case
+
+
 @pytest.mark.parametrize("broken", ["case file", "results.parquet"])
 def test_report_of_a_folder_with_a_broken_file_is_one_line(tmp_path, capsys, broken):
     out = tmp_path / "out"

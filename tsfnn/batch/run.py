@@ -352,9 +352,20 @@ def _finished_rows(plan: _Plan) -> dict[str, dict[str, Any]]:
     return rows
 
 
+#: The results table is rewritten whole (atomically: it is a whole table at every instant), at a cost that grows
+#: with its rows. A rewrite comes at least ``_REWRITE_MIN_S`` after the last one ended, and at least
+#: ``_REWRITE_SPACING`` times as long as the last one took: rewriting then takes at most 1 / (1 +
+#: ``_REWRITE_SPACING``) of the batch's time however many cases it has, O(n) overall (a rewrite every second would
+#: be O(n^2) in the cases: each rewrite O(n), n of them). A row is at most max(``_REWRITE_MIN_S``,
+#: ``_REWRITE_SPACING`` x the last rewrite's time) behind the table; the case files are never behind.
+_REWRITE_MIN_S = 1.0
+_REWRITE_SPACING = 20.0
+
+
 class _BatchFolder:
     """The batch folder while its cases run: each finished case's artefacts and case file, the results table
-    (rewritten at most once a second and at the end), the progress bar, the version warnings.
+    (rewritten as :data:`_REWRITE_MIN_S` and :data:`_REWRITE_SPACING` say, and at the end), the progress bar, the
+    version warnings.
 
     The engines call ``on_record(case, record)`` for each finished case, ``tick()`` about once a second and
     ``message(text)`` for a line of their own.
@@ -366,6 +377,7 @@ class _BatchFolder:
         self.order = {c.case_id: i for i, c in enumerate(self.sweep.cases)}
         self.done = self.failed = 0
         self.last_flush = -math.inf
+        self.last_flush_s = 0.0  # how long the last rewrite of the table took, s
         self.dirty = False  # a row not yet in the table
         self.driver_provenance = provenance()
         self.warned: set[str] = set()
@@ -421,9 +433,12 @@ class _BatchFolder:
         return lost, interrupted
 
     def flush(self) -> None:
+        """Rewrite the results table from every row so far (in the sweep's order)."""
+        t0 = time.perf_counter()
         ordered = sorted(self.rows.values(), key=lambda r: self.order[r["case_id"]])
         _write_results(self.plan.results_path, ordered, self.sweep.override_keys, self.sweep.seed_keys)
         self.last_flush = time.perf_counter()
+        self.last_flush_s = self.last_flush - t0
         self.dirty = False
 
     def on_record(self, case: Case, record: dict[str, Any]) -> None:
@@ -435,19 +450,24 @@ class _BatchFolder:
         doc = _case_document(case, record, self.sweep, cases_dir)
         # The case file is the record of truth; written last, so its presence means everything of the case is there.
         atomic_write_text(cases_dir / f"{case.case_id}.json", json.dumps(doc, indent=1, allow_nan=False) + "\n")
-        self.rows[case.case_id] = doc["row"]
-        self.done += 1
-        if record["status"] != "ok":
-            self.failed += 1
         if record.get("provenance"):  # none when its worker died: nothing to compare
             self._warn_on_version_mismatch(record["provenance"])
+        self.add_row(doc["row"])
+
+    def add_row(self, row: dict[str, Any]) -> None:
+        """A finished case's results row (its case file written): counted, and in the table at a tick to come."""
+        self.rows[row["case_id"]] = row
+        self.done += 1
+        if row["status"] != "ok":
+            self.failed += 1
         self.dirty = True
         self.tick()
 
     def tick(self) -> None:
-        # the table at most once a second, and at most a second behind: a row waits for the next tick, not for the
-        # next case to finish (which may take hours)
-        if self.dirty and time.perf_counter() - self.last_flush >= 1.0:
+        # A row waits for a tick (the engines tick about once a second), not for the next case to finish (which may
+        # take hours); the table is rewritten no sooner than the spacing that keeps its cost O(n) overall.
+        wait_s = max(_REWRITE_MIN_S, _REWRITE_SPACING * self.last_flush_s)
+        if self.dirty and time.perf_counter() - self.last_flush >= wait_s:
             self.flush()
         skipped = len(self.rows) - self.done
         self.progress.note(f"{self.failed} failed" + (f", {skipped} skipped" if skipped else ""))
