@@ -810,7 +810,7 @@ def _table_rewrites(folder_path: Path, monkeypatch, n_cases: int) -> tuple[int, 
     from tsfnn.progress import Progress
 
     folder_path.mkdir()
-    sweep = load_sweep(write_sweep(folder_path, f"repeats = {n_cases}\nseed_keys = [\"sim.seed\"]\n"))
+    sweep = load_sweep(write_sweep(folder_path, f'repeats = {n_cases}\nseed_keys = ["sim.seed"]\n'))
     clock, written = [0.0], {"rows": 0, "s": 0.0}
 
     def fake_write(path, rows, override_keys, seed_keys):
