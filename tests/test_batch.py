@@ -844,6 +844,26 @@ def test_the_results_table_costs_time_linear_in_the_cases(tmp_path, monkeypatch)
     assert per_case[8000] < 2.5 * per_case[1000], per_case
 
 
+def test_a_metric_column_is_its_plain_reference_bit_for_bit():
+    import numpy as np
+
+    from tsfnn.batch.results import _metric_column, _metric_column_reference
+
+    def buffers(a):
+        return [b.to_pybytes() if b is not None else None for b in a.buffers()], a.null_count
+
+    values = [1.0, None, math.nan, math.inf, -math.inf, 2, np.float64(3.5), np.float32(1.25), True, -0.0, 1e308]
+    for case in (values, [], [None, None], [0.5] * 9, [math.nan], values * 3):
+        fast, plain = _metric_column(case), _metric_column_reference(case)
+        assert fast.equals(plain) and buffers(fast) == buffers(plain), case
+    assert _metric_column(values).to_pylist()[:6] == [1.0, None, None, None, None, 2.0]
+    for odd in (["text", 1.0], [[1.0], 2.0], [10**400]):  # what numpy refuses goes the plain way, errors and all
+        with pytest.raises((TypeError, ValueError, OverflowError)):
+            _metric_column_reference(odd)
+        with pytest.raises((TypeError, ValueError, OverflowError)):
+            _metric_column(odd)
+
+
 @pytest.mark.parametrize("broken", ["case file", "results.parquet"])
 def test_report_of_a_folder_with_a_broken_file_is_one_line(tmp_path, capsys, broken):
     out = tmp_path / "out"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 from typing import Any, Iterable
@@ -104,6 +105,32 @@ def _row(case: Case, record: dict[str, Any], override_keys: Iterable[str]) -> di
     return row
 
 
+def _metric_column_reference(values: list):
+    """A metric's column, plainly: each value made JSON-safe (NaN and infinities null), then a float64 column."""
+    from ..tablemeta import column
+
+    return column([json_safe(v) for v in values], "float64")
+
+
+def _metric_column(values: list):
+    """:func:`_metric_column_reference`, the same array, converted by numpy at once (a table rewrite converts every
+    row's metrics: 10,000 rows, 30 metrics, in a tenth of the time); values numpy cannot take go the plain way."""
+    import numpy as np
+    import pyarrow as pa
+
+    try:
+        data = np.array(values, dtype=np.float64)  # None -> NaN
+    except (TypeError, ValueError, OverflowError):
+        return _metric_column_reference(values)
+    if data.ndim != 1:  # a sequence among the values
+        return _metric_column_reference(values)
+    valid = np.isfinite(data)
+    data[~valid] = 0.0
+    n, nulls = len(values), len(values) - int(valid.sum())
+    bitmap = pa.py_buffer(np.packbits(valid, bitorder="little")) if nulls else None
+    return pa.Array.from_buffers(pa.float64(), n, [bitmap, pa.py_buffer(data)], nulls)
+
+
 def _table(rows: list[dict[str, Any]], override_keys: Iterable[str], seed_keys: Iterable[str]):
     """The results table: fixed columns, overridden keys, metrics (a union over the rows, first-seen order)."""
     import pyarrow as pa
@@ -111,11 +138,8 @@ def _table(rows: list[dict[str, Any]], override_keys: Iterable[str], seed_keys: 
     from ..tablemeta import annotate, column
 
     override_keys = [k for k in override_keys if k not in FIXED_COLUMNS]
-    metric_keys: dict[str, None] = {}
-    for r in rows:
-        for k in r:
-            if k.startswith("metric:"):
-                metric_keys.setdefault(k[len("metric:") :], None)
+    every_key = dict.fromkeys(itertools.chain.from_iterable(rows))  # first-seen order; at C speed
+    metric_keys = {k[len("metric:") :]: None for k in every_key if k.startswith("metric:")}
     cols: dict[str, Any] = {}
     for name in FIXED_COLUMNS:
         cols[name] = column([r.get(name) for r in rows], "float64" if name == "wall_s" else "string")
@@ -127,7 +151,7 @@ def _table(rows: list[dict[str, Any]], override_keys: Iterable[str], seed_keys: 
     for key in metric_keys:
         if key in cols:
             raise RuntimeError(f"metric {key!r} has the name of a results column")  # a bug in tsfnn
-        cols[key] = column([json_safe(r.get(f"metric:{key}")) for r in rows], "float64")
+        cols[key] = _metric_column([r.get(f"metric:{key}") for r in rows])
     meta = {
         b"tsfnn.override_keys": json.dumps(override_keys).encode(),
         b"tsfnn.metric_keys": json.dumps(list(metric_keys)).encode(),
