@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import sys
 from pathlib import Path
 from typing import Any, Iterable
 
@@ -101,7 +102,7 @@ def _row(case: Case, record: dict[str, Any], override_keys: Iterable[str]) -> di
         if key not in row:
             row[key] = _column_value(value) if found else None
     for k, v in (record.get("metrics") or {}).items():
-        row[f"metric:{k}"] = v
+        row[sys.intern(f"metric:{k}")] = v  # one string of each name for all the rows a batch keeps
     return row
 
 

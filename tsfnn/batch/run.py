@@ -348,7 +348,7 @@ def _finished_rows(plan: _Plan) -> dict[str, dict[str, Any]]:
             # a missing package: the configs were all validated) or a case_timeout_s reached (the limit may be
             # higher now), so a resume gives it another go.
             if row.get("status") != "error":
-                rows[f.stem] = row
+                rows[f.stem] = {sys.intern(k): v for k, v in row.items()}  # one string of each column name
     return rows
 
 
