@@ -7,8 +7,9 @@ Each batch is N passive quarter-car cases of 1 s (experiments/paper.toml with ``
 ``run_batch`` in a fresh process of its own, after a 2-case warm-up batch in that process (the forkserver and its
 imports paid once, as a long batch pays them). Per N it prints the time per case (``run_batch`` alone; the
 sweep's load and validation beside it), the driver's peak RSS (``ru_maxrss`` of the process) and of its worker
-processes (of the children, the largest one), how many times the results table was written, its time and the rows
-written in all. The last line: the time per case of the largest N over the smallest's (target: within 1.15).
+processes (of the children, the largest one), the driver's CPU time per case, how many times the results table was
+written, its time and the rows written in all. The last line: the time per case of the largest N over the
+smallest's (target: within 1.15).
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ def _one(n: int, workers: int) -> dict:
         sweep = load_sweep(_sweep_file(tmp, n, str(n)))
         load_s = time.perf_counter() - t0
         results._write_results = counted  # the batch folder writes the table through this name
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), sum(resource.getrusage(resource.RUSAGE_SELF)[:2])
         result = run_batch(sweep, tmp / "out", workers=workers, progress=False)
         run_s = time.perf_counter() - t0
         results._write_results = real
@@ -74,6 +75,7 @@ def _one(n: int, workers: int) -> dict:
         "run_s": run_s,
         "per_case_ms": 1e3 * run_s / n,
         "driver_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,  # Linux: kB
+        "driver_cpu_s": sum(resource.getrusage(resource.RUSAGE_SELF)[:2]) - cpu0,
         "worker_rss_MB": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024,
         "table_writes": writes["n"],
         "table_write_s": writes["s"],
@@ -106,7 +108,8 @@ def main() -> int:
             f"{f['load_s']:.2f} s), driver peak RSS {f['driver_rss_MB']:.0f} MB, largest worker "
             f"{f['worker_rss_MB']:.0f} MB; results table written {f['table_writes']} times, "
             f"{f['table_write_s']:.2f} s ({100 * f['table_write_s'] / f['run_s']:.1f} % of the run), "
-            f"{f['table_rows_written']} rows in all ({f['table_rows_written'] / n:.1f} per case)",
+            f"{f['table_rows_written']} rows in all ({f['table_rows_written'] / n:.1f} per case); the driver's CPU "
+            f"{1e3 * f['driver_cpu_s'] / n:.2f} ms a case",
             flush=True,
         )
     if len(figures) > 1:
