@@ -9,7 +9,8 @@ imports paid once, as a long batch pays them). Per N it prints the time per case
 sweep's load and validation beside it), the driver's peak RSS (``ru_maxrss`` of the process) and of its worker
 processes (of the children, the largest one), the driver's CPU time per case, how many times the results table was
 written, its time and the rows written in all. The last line: the time per case of the largest N over the
-smallest's (target: within 1.15).
+smallest's (target: within 1.15; a size given twice, as in ``--cases 100 10000 100``, counts by the mean of its
+runs, which brackets the long one's load).
 """
 
 from __future__ import annotations
@@ -112,11 +113,13 @@ def main() -> int:
             f"{1e3 * f['driver_cpu_s'] / n:.2f} ms a case",
             flush=True,
         )
-    if len(figures) > 1:
-        small, large = figures[0], figures[-1]
-        ratio = large["per_case_ms"] / small["per_case_ms"]
+    lo, hi = min(args.cases), max(args.cases)
+    if lo != hi:  # a size given twice (100 10000 100: before and after) counts by the mean of its runs
+        small = [f["per_case_ms"] for f in figures if f["n"] == lo]
+        large = [f["per_case_ms"] for f in figures if f["n"] == hi]
+        ratio = (sum(large) / len(large)) / (sum(small) / len(small))
         print(
-            f"time per case at {large['n']} / at {small['n']}: {ratio:.3f} (target <= 1.15: "
+            f"time per case at {hi} / at {lo}: {ratio:.3f} (target <= 1.15: "
             f"{'met' if ratio <= 1.15 else 'NOT met'}); load average {os.getloadavg()[0]:.2f} after"
         )
     return 0
