@@ -93,8 +93,11 @@ def main() -> int:
     if args.one is not None:
         print(json.dumps(_one(args.one, args.workers)))
         return 0
+    from tsfnn.pack import DEFAULT_PACK
+
     print(
-        f"passive quarter car, 1 s a case, {args.workers} workers, {os.cpu_count()} cores; "
+        f"passive quarter car, 1 s a case, {args.workers} workers, packs of {DEFAULT_PACK} (the default), "
+        f"{os.cpu_count()} cores; "
         f"load average {os.getloadavg()[0]:.2f} before"
     )
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p))

@@ -832,16 +832,15 @@ def _table_rewrites(folder_path: Path, monkeypatch, n_cases: int) -> tuple[int, 
 
 
 def test_the_results_table_costs_time_linear_in_the_cases(tmp_path, monkeypatch):
-    """Rewritten whole, the table must be rewritten less often as it grows: at most 1/21 of the batch's time goes
-    to it however many cases (plus the last rewrite), and the rows written per case level off. A rewrite every
-    second would take 17 % of an 8000-case batch's time here and write 7.6 times the rows per case of 1000 cases."""
-    from tsfnn.batch import run as batch_run
-
+    """Rewritten whole, the table must be rewritten less often as it grows: a bounded share of the batch's time
+    goes to it however many cases (here about 2 %, plus the last rewrite), and the rows written per case level
+    off. A rewrite every second would take 17 % of an 8000-case batch's time here and write 7.6 times the rows per
+    case of 1000 cases."""
     figures = {n: _table_rewrites(tmp_path / str(n), monkeypatch, n) for n in (1000, 8000)}
     for n, (rows, write_s, total_s) in figures.items():
-        assert write_s <= total_s / (1 + batch_run._REWRITE_SPACING) + 50e-6 * n, (n, write_s, total_s)
+        assert write_s <= 0.05 * total_s + 50e-6 * n, (n, write_s, total_s)
     per_case = {n: rows / n for n, (rows, _, _) in figures.items()}
-    assert per_case[8000] < 2.5 * per_case[1000], per_case
+    assert per_case[8000] < 2 * per_case[1000], per_case
 
 
 def test_a_metric_column_is_its_plain_reference_bit_for_bit():

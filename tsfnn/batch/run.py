@@ -354,12 +354,14 @@ def _finished_rows(plan: _Plan) -> dict[str, dict[str, Any]]:
 
 #: The results table is rewritten whole (atomically: it is a whole table at every instant), at a cost that grows
 #: with its rows. A rewrite comes at least ``_REWRITE_MIN_S`` after the last one ended, and at least
-#: ``_REWRITE_SPACING`` times as long as the last one took: rewriting then takes at most 1 / (1 +
-#: ``_REWRITE_SPACING``) of the batch's time however many cases it has, O(n) overall (a rewrite every second would
-#: be O(n^2) in the cases: each rewrite O(n), n of them). A row is at most max(``_REWRITE_MIN_S``,
-#: ``_REWRITE_SPACING`` x the last rewrite's time) behind the table; the case files are never behind.
+#: ``_REWRITE_SPACING`` times as long as the last one took: rewriting then takes about 1 / (1 +
+#: ``_REWRITE_SPACING``) of the batch's time however many cases it has (a little more while the table grows fast:
+#: each rewrite has the rows of the last and those since), O(n) overall, where a rewrite every second would be
+#: O(n^2) in the cases (each rewrite O(n), n of them). A row is at most max(``_REWRITE_MIN_S``,
+#: ``_REWRITE_SPACING`` x the last rewrite's time) behind in the table (10,000 rows: about 5 s on a machine at
+#: rest); its case file is written as the case ends.
 _REWRITE_MIN_S = 1.0
-_REWRITE_SPACING = 20.0
+_REWRITE_SPACING = 50.0
 
 
 class _BatchFolder:
