@@ -109,16 +109,16 @@ def interleaved(config, repeats: int, fastloop: bool = True) -> tuple[float, flo
     from tsfnn import sim
 
     bare, closed = [], []
-    offer = sim._CompiledChunks.__dict__["offer"]
+    offer = sim._CompiledChunks.__dict__["for_simulation"]
     try:
         for _ in range(repeats):
             bare.append(bare_loop_s(config))
             if not fastloop:
-                sim._CompiledChunks.offer = classmethod(lambda cls, s: None)
+                sim._CompiledChunks.for_simulation = classmethod(lambda cls, s: None)
             closed.append(closed_loop_s(config))
-            sim._CompiledChunks.offer = offer
+            sim._CompiledChunks.for_simulation = offer
     finally:
-        sim._CompiledChunks.offer = offer
+        sim._CompiledChunks.for_simulation = offer
     return min(bare), min(closed)
 
 

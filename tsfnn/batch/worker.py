@@ -332,9 +332,10 @@ first such case take the same wall time as the forkserver importing it once, whi
 
 def _warm_up() -> None:
     """Once per worker process (or once in the forkserver, whose forked workers inherit it): 10 ms runs of the
-    passive car and of the T-S FNN through simulate and compute_metrics, and as packs of two, so that imports done
-    on first use, the numba kernels' load from their cache (about 0.4 s) and the typed lists of a pack's loop
-    (compiled per process, not cached: about a second for the first) are not paid by each worker's first case."""
+    passive car and of the T-S FNN through simulate and compute_metrics, so that imports done on first use and the
+    numba kernels' load from their cache (about 0.4 s) are not paid by each worker's first case. Not a pack: the
+    typed lists of a pack's loop (compiled in each process, never cached: 0.9 s for the first, 0.3 s for each kind
+    more) are paid by the worker that runs one, so that a batch of cases alone does not pay them."""
     global _WARM
     if _WARM:
         return
@@ -350,10 +351,6 @@ def _warm_up() -> None:
             for controller in ({"type": "passive"}, {"type": "tsfnn"}):
                 config = experiment_from_mapping({"sim": {"duration": 0.01}, "controller": controller})
                 compute_metrics(simulate(config), config)
-                if NUMBA.enabled:  # a pack of two: the typed lists a pack's loop takes (about 1 s to compile each)
-                    from ..pack import simulate_pack
-
-                    simulate_pack([config, config])
         finally:
             NUMBA.forced = forced
         provenance()  # its versions and git commit, once for every worker forked from here
