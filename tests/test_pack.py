@@ -309,6 +309,11 @@ def test_a_batch_in_packs_gives_every_case_the_row_it_has_alone(tmp_path):
     cases.append(("diverges", "none", '"sim.divergence_limit" = 0.021\n'))
     sweep = _packed_sweep(tmp_path, cases)
     assert [len(t) for t in packed_tasks(sweep.cases, 4)] == [4, 2]
+    # by default only packs long enough to pay their set-up: these 0.4 s cases (800 rows) would run alone
+    from tsfnn.pack import PACK_MIN_ROWS
+
+    assert [len(t) for t in packed_tasks(sweep.cases, 4, PACK_MIN_ROWS)] == [1] * 6
+    assert [len(t) for t in packed_tasks(sweep.cases, 4, 4 * 800)] == [4, 1, 1]
     packed, alone = tmp_path / "packed", tmp_path / "alone"
     run_batch(sweep, packed, workers=1, pack=4, progress=False)
     run_batch(sweep, alone, workers=1, pack=1, progress=False)

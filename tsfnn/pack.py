@@ -35,6 +35,7 @@ import numpy as np
 
 __all__ = [
     "DEFAULT_PACK",
+    "PACK_MIN_ROWS",
     "Pack",
     "SimulationPack",
     "case_addresses",
@@ -63,6 +64,14 @@ _SHARED_OPTIONS = ("timestep", "integrator", "gravity", "tolerance", "iterations
 DEFAULT_PACK = 16
 """The batch's pack size by default (``tsfnn batch --pack``): at 16 cars a step costs about a third of a car's alone
 and a 64-car pack gains less than twice more (``benchmarks/pack.py``), while a batch's cases fill fewer packs."""
+
+
+PACK_MIN_ROWS = 200_000
+"""The fewest case-rows a batch's pack steps by default (``tsfnn batch`` without ``--pack``): fewer, and its cases
+run alone. A pack's set-up in a worker process (its typed lists, compiled in each process: 0.9 s for the first,
+0.3 s for each kind more; the pack's model) is paid back at about 6 us a case-row (the closed-form laws in a pack
+of 16, 2.9 against 8.4 us a row alone: ``benchmarks/pack.py --loop``), so from about 200,000 case-rows: five 20 s
+paper cases. An explicit ``--pack K`` packs whatever the length."""
 
 
 def prefix(k: int) -> str:

@@ -112,10 +112,12 @@ class _Worker:
         self.conn.close()
 
 
-def packed_tasks(cases, pack: int) -> list[list]:
+def packed_tasks(cases, pack: int, min_rows: int = 0) -> list[list]:
     """The tasks of ``cases``: packs of up to ``pack`` cases that can share one MuJoCo model
     (:func:`tsfnn.pack.pack_key`: the same vehicle, ideal plant, time step, control period, duration and controller
-    type), in the order of their first case; a case that can share none is a task of its own."""
+    type), in the order of their first case; a case that can share none is a task of its own, and so is every case
+    of a pack that would step fewer than ``min_rows`` case-rows in all (its set-up would cost more than it saves:
+    :data:`tsfnn.pack.PACK_MIN_ROWS`)."""
     from ..pack import pack_key
 
     if pack <= 1:
@@ -132,7 +134,11 @@ def packed_tasks(cases, pack: int) -> list[list]:
             task = open_[key] = []
             tasks.append(task)
         task.append(c)
-    return tasks
+    out: list[list] = []
+    for task in tasks:
+        rows = sum(c.config.sim.n_steps for c in task)
+        out.extend([task] if len(task) == 1 or rows >= min_rows else [[c] for c in task])
+    return out
 
 
 def _run_local(todo, workers: int, start_method: str, keep_of, timeout_s, sink) -> int:

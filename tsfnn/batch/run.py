@@ -17,7 +17,7 @@ from ..config import ConfigError, dumps_toml, read_toml
 from ..folder_lock import folder_lock
 from ..interrupts import signals_as_interrupts
 from ..io import atomic_path, atomic_write_text, json_safe, read_json
-from ..pack import DEFAULT_PACK
+from ..pack import DEFAULT_PACK, PACK_MIN_ROWS
 from ..progress import Progress
 from ..provenance import provenance, shareable, sweep_paths
 from .engine_local import _run_local, packed_tasks
@@ -148,7 +148,7 @@ def run_batch(
     progress: bool = True,
     mp_start_method: str = "forkserver",
     accept_changed_module: bool = False,
-    pack: int = DEFAULT_PACK,
+    pack: int | None = None,
 ) -> BatchResult:
     """Run every case of ``sweep`` and write the batch folder ``out_dir`` (see :mod:`tsfnn.batch`).
 
@@ -188,11 +188,13 @@ def run_batch(
     accept_changed_module : bool
         Resume although a controller module changed since finished cases ran; the report then names the cases of
         each version of the module.
-    pack : int
+    pack : int, optional
         Cases stepped in one MuJoCo model (:mod:`tsfnn.pack`), at most: the cases that can share one (the same
-        vehicle, ideal plant, time step, control period, duration and controller type, the controller a compiled
-        kernel) go in packs of up to ``pack``, fewer when that leaves a worker idle; the rest run alone. 1: every
-        case alone. Every case's row is its ``tsfnn run``'s either way.
+        vehicle, ideal plant, time step, control period, duration and controller type) go in packs of up to
+        ``pack``, fewer when that leaves a worker idle; the rest run alone. 1: every case alone. None (the
+        default): packs of up to :data:`tsfnn.pack.DEFAULT_PACK` that step at least
+        :data:`tsfnn.pack.PACK_MIN_ROWS` case-rows (shorter ones run alone: a pack's set-up would cost more than
+        it saves). Every case's row is its ``tsfnn run``'s either way.
 
     Returns
     -------
@@ -258,7 +260,7 @@ class _Plan:
     keep_of: dict[str, str | None]  # case id -> what that case keeps
     case_timeout_s: float | None
     mp_start_method: str
-    pack: int = DEFAULT_PACK  # cases stepped in one MuJoCo model, at most
+    pack: int | None = None  # cases stepped in one MuJoCo model, at most (None: DEFAULT_PACK, long packs only)
 
     @property
     def cases_dir(self) -> Path:
@@ -269,11 +271,9 @@ class _Plan:
         return self.out_dir / "results.parquet"
 
 
-def _plan(
-    sweep, out_dir, engine, workers, address, resume, keep, case_timeout_s, mp_start_method, pack=DEFAULT_PACK
-) -> _Plan:
+def _plan(sweep, out_dir, engine, workers, address, resume, keep, case_timeout_s, mp_start_method, pack=None) -> _Plan:
     """The checked arguments of run_batch (ConfigError naming the argument otherwise); nothing is written."""
-    if not isinstance(pack, int) or isinstance(pack, bool) or pack < 1:
+    if pack is not None and (not isinstance(pack, int) or isinstance(pack, bool) or pack < 1):
         raise ConfigError("--pack", f"must be a whole number of cases >= 1, got {pack!r}")
     keep_of = {c.case_id: keep if keep is not None else c.keep for c in sweep.cases}  # --keep overrides the file
     kept = set(keep_of.values())
@@ -400,7 +400,7 @@ class _BatchFolder:
                 plan.keep,
                 plan.case_timeout_s,
                 plan.out_dir,
-                plan.pack,
+                DEFAULT_PACK if plan.pack is None else plan.pack,
             ),
         )
         self.flush()
@@ -411,7 +411,8 @@ class _BatchFolder:
         plan = self.plan
         interrupted = False
         n_workers = plan.workers or (os.cpu_count() or 1)
-        tasks = packed_tasks(todo, min(plan.pack, max(1, -(-len(todo) // n_workers))))  # no worker left idle
+        size, min_rows = (DEFAULT_PACK, PACK_MIN_ROWS) if plan.pack is None else (plan.pack, 0)
+        tasks = packed_tasks(todo, min(size, max(1, -(-len(todo) // n_workers))), min_rows)  # no worker left idle
         try:
             with signals_as_interrupts(sigterm=True):  # SIGTERM (a scheduler, ``kill``) stops it as Ctrl-C does
                 if tasks and plan.engine == "local":
