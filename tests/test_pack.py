@@ -145,7 +145,7 @@ def test_the_half_and_full_cars_pack_bit_for_bit(vehicle):
     variants = [["faults.0.time=0.5"], ["faults.0.time=0.9", "faults.0.corner=rl"], ["vehicle.m_s=1500"]]
     if vehicle == "half_car":
         variants[1] = ["faults.0.time=0.9", "faults.0.corner=r"]
-    for controller in ("tsfnn", "skyhook"):
+    for controller in ("skyhook", "hinf"):  # kernels per corner (the T-S FNN's on the quarter car above)
         configs = _cases(f"experiments/{vehicle}.toml", variants, ["sim.duration=1.2", f"controller.type={controller}"])
         sims = [Simulation(c) for c in configs]
         SimulationPack(sims).run()
@@ -345,7 +345,7 @@ def test_a_pack_whose_process_dies_runs_its_cases_alone_and_charges_only_the_cul
 @needs_numba
 def test_a_pack_past_its_time_runs_its_cases_alone_and_only_the_culprit_times_out(tmp_path):
     cases = [("good1", "none", ""), ("stuck", "hang", ""), ("good2", "none", "")]
-    sweep = _packed_sweep(tmp_path, cases, extra="case_timeout_s = 2.0")
+    sweep = _packed_sweep(tmp_path, cases, extra="case_timeout_s = 1.0")
     out = tmp_path / "out"
     run_batch(sweep, out, workers=1, pack=4, progress=False)
     rows = _rows_of(out)
