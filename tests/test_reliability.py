@@ -1004,3 +1004,19 @@ def test_sensor_noise_and_iso_road_are_bit_identical_on_ray_and_the_local_pool(t
     assert a.num_rows == 6 and a.equals(b)
     ta, tb = _trajectories(tmp_path / "local"), _trajectories(tmp_path / "ray")
     assert len(ta) == 6 and ta == tb
+
+
+def test_a_signal_inside_a_deferred_block_is_raised_when_it_ends():
+    # the batch writes a case file and keeps its row inside one: a Ctrl-C between the two would lose the row
+    import os
+    import signal
+
+    from tsfnn.interrupts import Interrupted, deferred, signals_as_interrupts
+
+    done = []
+    with signals_as_interrupts(), pytest.raises(Interrupted):
+        with deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            done.append("file")
+            done.append("row")  # both happen before the interrupt
+    assert done == ["file", "row"]

@@ -13,15 +13,36 @@ import signal
 import threading
 from typing import Iterator
 
-__all__ = ["Interrupted", "from_signal", "signals_as_interrupts"]
+__all__ = ["Interrupted", "deferred", "from_signal", "signals_as_interrupts"]
 
 
 class Interrupted(KeyboardInterrupt):
     """A signal to this process (SIGINT, or SIGTERM under :func:`signals_as_interrupts`)."""
 
 
+#: [depth of :func:`deferred` blocks, the signal that arrived inside one or None]
+_DEFER: list = [0, None]
+
+
 def _raise(signum, frame):
+    if _DEFER[0]:  # inside a deferred block: raised when it ends
+        _DEFER[1] = signum
+        return
     raise Interrupted(signal.Signals(signum).name)
+
+
+@contextlib.contextmanager
+def deferred() -> Iterator[None]:
+    """A signal that :func:`signals_as_interrupts` turns into :class:`Interrupted` is raised when this block ends, not
+    inside it: for a few steps that must happen together (a case file written, then its row kept)."""
+    _DEFER[0] += 1
+    try:
+        yield
+    finally:
+        _DEFER[0] -= 1
+        if not _DEFER[0] and _DEFER[1] is not None:
+            signum, _DEFER[1] = _DEFER[1], None
+            raise Interrupted(signal.Signals(signum).name)
 
 
 def from_signal(err: BaseException) -> bool:

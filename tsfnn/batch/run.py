@@ -15,7 +15,7 @@ from typing import Any
 
 from ..config import ConfigError, dumps_toml, read_toml
 from ..folder_lock import folder_lock
-from ..interrupts import signals_as_interrupts
+from ..interrupts import deferred, signals_as_interrupts
 from ..io import atomic_path, atomic_write_text, json_safe, read_json
 from ..pack import DEFAULT_PACK, PACK_MIN_ROWS
 from ..progress import Progress
@@ -452,10 +452,13 @@ class _BatchFolder:
                 tmp.write_bytes(blob)
         doc = _case_document(case, record, self.sweep, cases_dir)
         # The case file is the record of truth; written last, so its presence means everything of the case is there.
-        atomic_write_text(cases_dir / f"{case.case_id}.json", json.dumps(doc, indent=1, allow_nan=False) + "\n")
+        # A Ctrl-C between it and its row would leave a case file the table lacks: it waits for the row (a pack's
+        # records arrive in a burst, so the window is not small).
+        with deferred():
+            atomic_write_text(cases_dir / f"{case.case_id}.json", json.dumps(doc, indent=1, allow_nan=False) + "\n")
+            self.add_row(doc["row"])
         if record.get("provenance"):  # none when its worker died: nothing to compare
             self._warn_on_version_mismatch(record["provenance"])
-        self.add_row(doc["row"])
 
     def add_row(self, row: dict[str, Any]) -> None:
         """A finished case's results row (its case file written): counted, and in the table at a tick to come."""
