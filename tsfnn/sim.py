@@ -881,7 +881,7 @@ class _CompiledChunks:
             rows(sim._logs.u_cmd),
             rows(sim._logs.u),
             sim._logs.sig,
-            sim.every,
+            min(sim.every, sim.n_rows + 1),  # a control period past the run's end: row 0 alone (and int64 holds it)
             float(sim.plant.config.u_max),
             float(sim.config.sim.divergence_limit),
         )
