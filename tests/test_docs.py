@@ -97,7 +97,9 @@ def test_the_check_finds_a_missing_docstring(monkeypatch):
         return path
 
     monkeypatch.setattr(tsfnn.batch, "load_sweep", load_sweep)
-    assert _undocumented() == ["tsfnn.batch.load_sweep"]
+    # (tsfnn re-exports it on first use: a process that had not asked for tsfnn.load_sweep yet reports both names)
+    missing = _undocumented()
+    assert "tsfnn.batch.load_sweep" in missing and set(missing) <= {"tsfnn.batch.load_sweep", "tsfnn.load_sweep"}
 
 
 def test_attribute_docstrings_are_read_as_mkdocstrings_reads_them():
