@@ -251,11 +251,12 @@ DONE, STATE_LIMIT, NAN_COMMAND, BAD_QACC, RAISED, PAUSED = 0, 1, 2, 3, 4, 5
 #: a pack), and the case's indices: state entry x[pos_x[j]] = qpos[pos_i[j]] and x[vel_x[j]] = qvel[vel_i[j]]; the
 #: road joints ir (qpos), irv (qvel), one per wheel; act the actuators (ctrl), one per input; acc the sensordata
 #: addresses of the accelerations logged. qpos0 is the model's reference position (the static equilibrium), where a
-#: stopped case of a pack is held; hold_q (pos_i, then ir) and hold_v (vel_i, then irv) where a held case is kept.
+#: stopped case of a pack is held; a held case's joints held_q (qpos: pos_i, then ir) and held_v (qvel: vel_i, then
+#: irv) are kept at hold_q and hold_v.
 MjView = namedtuple(
     "MjView",
     "model_address data_address qpos qvel ctrl sensordata qpos0 warning_number i_badqacc "
-    "pos_i pos_x vel_i vel_x ir irv act acc hold_q hold_v",
+    "pos_i pos_x vel_i vel_x ir irv act acc held_q held_v hold_q hold_v",
 )
 #: A case's time base, road (n, n_wheels) and logs (rows of the trajectory: x_log (n, n_x), acc_log (n, n_acc),
 #: u_cmd_log and u_log (n, n_act), sig_log (n, n_sig)) and the loop's constants.
@@ -268,40 +269,27 @@ _mj_step = numba.types.ExternalFunction("mj_step", numba.types.void(numba.types.
 def _hold(mj):
     """A case of a pack that is not stepped now: its joints put back where :func:`_save` or :func:`_rest` left
     them, every row and after the last (its trees are its own: the other cases' rows do not change)."""
-    n_p, n_v = mj.pos_i.size, mj.vel_i.size
-    for j in range(n_p):
-        mj.qpos[mj.pos_i[j]] = mj.hold_q[j]
-    for j in range(n_v):
-        mj.qvel[mj.vel_i[j]] = mj.hold_v[j]
-    for j in range(mj.ir.size):
-        mj.qpos[mj.ir[j]] = mj.hold_q[n_p + j]
-        mj.qvel[mj.irv[j]] = mj.hold_v[n_v + j]
+    for j in range(mj.held_q.size):
+        mj.qpos[mj.held_q[j]] = mj.hold_q[j]
+    for j in range(mj.held_v.size):
+        mj.qvel[mj.held_v[j]] = mj.hold_v[j]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _save(mj):
     """Hold a paused case where it is (a vector environment's episode waiting for its first step)."""
-    n_p, n_v = mj.pos_i.size, mj.vel_i.size
-    for j in range(n_p):
-        mj.hold_q[j] = mj.qpos[mj.pos_i[j]]
-    for j in range(n_v):
-        mj.hold_v[j] = mj.qvel[mj.vel_i[j]]
-    for j in range(mj.ir.size):
-        mj.hold_q[n_p + j] = mj.qpos[mj.ir[j]]
-        mj.hold_v[n_v + j] = mj.qvel[mj.irv[j]]
+    for j in range(mj.held_q.size):
+        mj.hold_q[j] = mj.qpos[mj.held_q[j]]
+    for j in range(mj.held_v.size):
+        mj.hold_v[j] = mj.qvel[mj.held_v[j]]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _rest(mj):
     """Hold a stopped case at the static equilibrium (qpos0), at rest: whatever state it stopped at."""
-    n_p, n_v = mj.pos_i.size, mj.vel_i.size
-    for j in range(n_p):
-        mj.hold_q[j] = mj.qpos0[mj.pos_i[j]]
-    for j in range(n_v):
-        mj.hold_v[j] = 0.0
-    for j in range(mj.ir.size):
-        mj.hold_q[n_p + j] = mj.qpos0[mj.ir[j]]
-        mj.hold_v[n_v + j] = 0.0
+    for j in range(mj.held_q.size):
+        mj.hold_q[j] = mj.qpos0[mj.held_q[j]]
+    mj.hold_v[:] = 0.0
 
 
 @numba.njit(cache=True)
@@ -502,7 +490,9 @@ def mj_view(model, data, state_adr, road_adr, acc, act) -> MjView:
     sa = np.asarray(state_adr, dtype=np.int64)
     pos_x, vel_x = np.flatnonzero(sa < model.nq), np.flatnonzero(sa >= model.nq)
     joints = lambda adr, size: np.atleast_1d(np.arange(size)[adr]).astype(np.int64)  # noqa: E731
-    n_road = joints(road_adr[0], model.nq).size
+    pos_i, vel_i = sa[pos_x], sa[vel_x] - model.nq
+    ir, irv = joints(road_adr[0], model.nq), joints(road_adr[1], model.nv)
+    held_q, held_v = np.concatenate([pos_i, ir]), np.concatenate([vel_i, irv])
     return MjView(
         model._address,
         data._address,
@@ -513,16 +503,18 @@ def mj_view(model, data, state_adr, road_adr, acc, act) -> MjView:
         model.qpos0,
         data.warning.number,
         int(mujoco.mjtWarning.mjWARN_BADQACC),
-        sa[pos_x],
+        pos_i,
         pos_x,
-        sa[vel_x] - model.nq,
+        vel_i,
         vel_x,
-        joints(road_adr[0], model.nq),
-        joints(road_adr[1], model.nv),
+        ir,
+        irv,
         np.atleast_1d(np.asarray(act, dtype=np.int64)),
         np.atleast_1d(np.asarray(acc, dtype=np.int64)),
-        np.zeros(pos_x.size + n_road),
-        np.zeros(vel_x.size + n_road),
+        held_q,
+        held_v,
+        np.zeros(held_q.size),
+        np.zeros(held_v.size),
     )
 
 

@@ -33,6 +33,8 @@ from typing import Callable, Sequence
 import mujoco
 import numpy as np
 
+from .numba_switch import NUMBA
+
 __all__ = [
     "DEFAULT_PACK",
     "PACK_MIN_ROWS",
@@ -255,7 +257,7 @@ class SimulationPack:
             self.close()
             raise ValueError(f"the cases' kernels differ in kind or shape ({len(kinds)} types); a pack holds one")
         self._kind = kinds.pop()
-        self._loop = sim_module._CompiledChunks(list(zip(sims, kerns, views)), self.calls, lists=True)
+        self._loop = sim_module._CompiledChunks(sims, kerns, views, self.calls, lists=True)
         for c, s in enumerate(sims):
             s._impl = _Member(self._loop, c)
         self.k = 0
@@ -275,7 +277,7 @@ class SimulationPack:
 
         kern = sim_module._CompiledChunks.kernel(s) if s.compiled else None
         call = None
-        if kern is None and s.ideal and _numba_on():  # a Python controller: called from the loop
+        if kern is None and s.ideal and NUMBA.enabled:  # a Python controller: called from the loop
             call = sim_module.PythonCall(s)
             kern = call.kernel
         if kern is None:
@@ -308,8 +310,8 @@ class SimulationPack:
         old = self.calls[case]
         if old is not None:
             old.release()
-        self.calls[case] = self._loop.calls[case] = call
-        self.sims[case] = self._loop.sims[case] = sim
+        self.calls[case] = call  # the loop's lists too
+        self.sims[case] = sim
         self._start(case, sim, write=True)
         loop = self._loop
         loop.kerns[case] = kern
@@ -412,12 +414,6 @@ class _Member:
 
     def run(self, k0: int, k1: int):
         raise RuntimeError("a case of a pack is stepped by its SimulationPack (run_chunk), not alone")
-
-
-def _numba_on() -> bool:
-    from .numba_switch import NUMBA
-
-    return NUMBA.enabled
 
 
 def simulate_pack(configs: Sequence, progress: Callable[[float], None] | None = None) -> list:

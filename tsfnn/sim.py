@@ -801,9 +801,10 @@ class _CompiledChunks:
     Python rows), offered when the controller's ``compute`` is a compiled kernel itself (its ``compiled_kernel()``
     returns the kernel's arrays, of any kind that :func:`tsfnn._numba.control_step` knows).
 
-    The loop steps the cases of one MuJoCo model (:mod:`tsfnn.pack`): ``cases`` are (simulation, kernel, view) of
-    each, its logs the simulation's own, and ``calls`` the :class:`PythonCall` of a case whose kernel is its Python
-    controller's call (else None); a run alone is the pack of one (:meth:`for_simulation`)."""
+    The loop steps the cases of one MuJoCo model (:mod:`tsfnn.pack`): ``sims``, ``kerns`` and ``views`` are each
+    case's simulation (its logs the loop's), kernel and MuJoCo view, and ``calls`` the :class:`PythonCall` of a case
+    whose kernel is its Python controller's call (else None); the lists are kept, not copied (a pack puts a new
+    case in them); a run alone is the pack of one (:meth:`for_simulation`)."""
 
     @staticmethod
     def kernel(sim: Simulation):
@@ -835,16 +836,15 @@ class _CompiledChunks:
 
         p = sim.plant
         view = _numba.mj_view(p.model, p.data, p.state_adr, p.road_adr, p.acceleration_sel, range(len(p.input_names)))
-        return cls([(sim, kern, view)])
+        return cls([sim], [kern], [view])
 
-    def __init__(self, cases, calls=None, lists: bool = False):
+    def __init__(self, sims: list, kerns: list, views: list, calls: list | None = None, lists: bool = False):
         from numba.typed import List
 
         from . import _numba
 
-        sims, kerns, views = zip(*cases)
-        self.sims, self.codes = list(sims), _numba
-        self.calls = list(calls) if calls is not None else [None] * len(sims)  # PythonCall: its error, read here
+        self.sims, self.codes = sims, _numba
+        self.calls = calls if calls is not None else [None] * len(sims)  # PythonCall: its error, read here
         plant0 = sims[0].plant
         n_act, n_x = len(plant0.input_names), len(plant0.state_adr)
         logs = [self.logs_of(sim) for sim in sims]

@@ -99,7 +99,7 @@ def run_case(
     event = on_event or (lambda name: None)
     t0 = time.perf_counter()
     event("started")
-    record: dict[str, Any] = {"case_id": case_id, "status": "error", "error": None, "traceback": None, "metrics": {}}
+    record = _new_record(case_id)
     files: dict[str, bytes] = {}
     config = None
     try:
@@ -118,14 +118,25 @@ def run_case(
     except ConfigError as err:
         record["error"] = _one_line(f"invalid configuration: {err}")
     except BaseException as err:  # noqa: BLE001 - a case that raises is a row with its error; the batch goes on
-        if from_signal(err):
-            raise
-        record["error"] = _one_line(f"{type(err).__name__}: {err}")
-        record["traceback"] = user_traceback(err)
+        _raised_into(record, err)
     record["wall_s"] = time.perf_counter() - t0
     record["provenance"] = provenance(config)  # this worker's: the batch warns when it differs from its own
     record["files"] = files
     return record
+
+
+def _new_record(case_id: str) -> dict[str, Any]:
+    """A case's record before it has run: an error until its run says otherwise."""
+    return {"case_id": case_id, "status": "error", "error": None, "traceback": None, "metrics": {}}
+
+
+def _raised_into(record: dict[str, Any], err: BaseException) -> None:
+    """An exception of the case's code into its record (its type, message and the user's frames); a signal to this
+    process (:func:`tsfnn.interrupts.from_signal`) is raised again."""
+    if from_signal(err):
+        raise err
+    record["error"] = _one_line(f"{type(err).__name__}: {err}")
+    record["traceback"] = user_traceback(err)
 
 
 def _score(record, files, traj, config, keep, case_id: str, compute_metrics) -> None:
@@ -146,91 +157,74 @@ def run_pack(task, on_event: Callable[..., None] | None = None) -> list[tuple[st
 
     ``on_event("pack", case_ids)`` is called when the pack starts stepping (the parent then knows that a death from
     here is the pack's: it runs the cases again alone, so that only the culprit is charged). What cannot share the
-    pack runs alone first, here, through :func:`run_case` (its own events): a case whose config or controller
-    cannot be built, all of them when the cases cannot share one model. The pack's wall-time limit is the sum of its
-    cases' ``case_timeout_s``; past it, or after MuJoCo reset the pack's model, each case runs again alone.
+    pack runs alone, here, through :func:`run_case` (its own events): a case whose config or controller cannot be
+    built, all of them when the cases cannot share one model. The pack's wall-time limit is the sum of its cases'
+    ``case_timeout_s``; past it, or after MuJoCo reset the pack's model, each case runs again alone.
     """
     _warm_up()
-    event = on_event or (lambda *a: None)
     from ..metrics import compute_metrics
-    from ..pack import SimulationPack
     from ..plant import quiet_mujoco_log
-    from ..sim import PackReset, Simulation
+    from ..sim import Simulation
 
     quiet_mujoco_log()
 
     def alone(cases):
-        out = []
         for case_id, mapping, keep, timeout_s in cases:
-            ev = (lambda name, case_id=case_id: event(name, case_id)) if on_event else None
-            out.append((case_id, run_case(case_id, mapping, keep, timeout_s, on_event=ev)))
-        return out
+            ev = (lambda name, case_id=case_id: on_event(name, case_id)) if on_event else None
+            records[case_id] = run_case(case_id, mapping, keep, timeout_s, on_event=ev)
 
-    sims, packed, records = [], [], {}
+    records: dict[str, dict[str, Any]] = {}
+    built = []  # (case, its simulation, built but not stepped)
     t0 = time.perf_counter()
-    try:
-        for case in task:
+    for case in task:
+        try:
+            built.append((case, Simulation(experiment_from_mapping(case[1]))))
+        except BaseException as err:  # noqa: BLE001 - it runs alone, where its error is its row
+            if from_signal(err):
+                raise
+            alone([case])
+    if built and _stepped(built, on_event or (lambda *a: None)):
+        wall_s = (time.perf_counter() - t0) / len(built)  # the pack's, shared
+        for (case_id, _, keep, _), sim in built:
+            record, files = _new_record(case_id), {}
             try:
-                config = experiment_from_mapping(case[1])
-                sims.append(Simulation(config))
-                packed.append(case)
-            except BaseException as err:  # noqa: BLE001 - it runs alone, where its error is its row
-                if from_signal(err):
-                    raise
-                records.update(alone([case]))
-        if packed:
-            try:
-                pack = ran = SimulationPack(sims)
-            except ValueError:
-                pack = None
-            if pack is None:
-                for s in sims:
-                    s.close()
-                sims = []
-                records.update(alone(packed))
-            else:
-                limits = [c[3] for c in packed]
-                limit = None if any(v is None for v in limits) else sum(limits)
-                event("pack", [c[0] for c in packed])
-                watch = (
-                    None
-                    if limit is None
-                    else _timeout_watch(time.perf_counter(), limit, packed[0][1]["sim"]["duration"])
-                )
-                try:
-                    pack.run(watch)
-                except (PackReset, _CaseTimeout):
-                    pack = None
-                finally:
-                    ran.close()  # its Python controllers' calls forgotten (the process serves more tasks)
-                for s in sims:
-                    s.close()
-                if pack is None:
-                    sims = []
-                    records.update(alone(packed))
-                else:
-                    wall = time.perf_counter() - t0
-                    for case, s in zip(packed, sims):
-                        case_id, mapping, keep, _ = case
-                        record = {"case_id": case_id, "status": "error", "error": None, "traceback": None,
-                                  "metrics": {}}  # fmt: skip
-                        files: dict[str, bytes] = {}
-                        try:
-                            traj = s.trajectory()
-                            _score(record, files, traj, traj.config, keep, case_id, compute_metrics)
-                        except BaseException as err:  # noqa: BLE001 - as run_case's
-                            if from_signal(err):
-                                raise
-                            record["error"] = _one_line(f"{type(err).__name__}: {err}")
-                            record["traceback"] = user_traceback(err)
-                        record["wall_s"] = wall / len(packed)  # the pack's, shared
-                        record["provenance"] = provenance(s.config)
-                        record["files"] = files
-                        records[case_id] = record
-    finally:
-        for s in sims:
-            s.close()
+                traj = sim.trajectory()
+                _score(record, files, traj, traj.config, keep, case_id, compute_metrics)
+            except BaseException as err:  # noqa: BLE001 - as run_case's
+                _raised_into(record, err)
+            records[case_id] = {**record, "wall_s": wall_s, "provenance": provenance(sim.config), "files": files}
+    else:
+        alone([case for case, _ in built])
     return [(c[0], records[c[0]]) for c in task]
+
+
+def _stepped(built, event) -> bool:
+    """Step the simulations of ``built`` ((case, simulation) pairs) in one pack; whether they were (not when they
+    cannot share a model, when the pack passed its cases' summed time limit or MuJoCo reset it). Closes them."""
+    from ..pack import SimulationPack
+    from ..sim import PackReset
+
+    sims = [sim for _, sim in built]
+    try:
+        try:
+            pack = SimulationPack(sims)
+        except ValueError:
+            return False
+        limits = [case[3] for case, _ in built]
+        watch = (
+            None if None in limits else _timeout_watch(time.perf_counter(), sum(limits), sims[0].config.sim.duration)
+        )
+        event("pack", [case[0] for case, _ in built])
+        try:
+            pack.run(watch)
+        except (PackReset, _CaseTimeout):
+            return False
+        finally:
+            pack.close()  # its Python controllers' calls forgotten (the process serves more tasks)
+        return True
+    finally:
+        for sim in sims:
+            sim.close()
 
 
 def serve(conn, driver_pid: int | None = None, search_dirs: tuple[str, ...] = ()) -> None:
