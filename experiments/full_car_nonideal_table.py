@@ -28,6 +28,7 @@ PLANTS = {
     "delay": "dead time 5 ms",
     "sensors": "sensors",
     "contact": "contact tire",
+    "rolling": "rolling tire",
     "bumps": "bump stops 5 cm",
     "all": "all",
 }

@@ -161,3 +161,61 @@ def test_a_radius_is_the_rolling_tires_alone(tmp_path):
 
     assert to_mapping(_experiment(tmp_path, 'model = "contact"').tire) == {"model": "contact"}
     assert to_mapping(_experiment(tmp_path, 'model = "rolling"').tire) == {"model": "rolling", "radius": 0.3}
+
+
+# --------------------------------------------------------------------------------------------- the half and full car
+
+
+def _vehicle_experiment(kind, tire, *, speed=1.0, K_t=PlantConfig().K_t * 100, duration=None):
+    """The rock under the left track and the pothole under both, at ``speed``; the passive car with every tire's
+    K_t = ``K_t`` (N/m), long enough for the rear wheels to pass both."""
+    from tsfnn.config import experiment_from_mapping
+
+    n = {"half_car": 8, "full_car": 14}[kind]
+    rock, pothole = ({**ROCK_AND_POTHOLE[0], "track": "left"}, {**ROCK_AND_POTHOLE[1], "track": "both"})
+    lag = (1.011 + 1.803) / speed  # s, the default sedan's rear wheels behind the front ones
+    return experiment_from_mapping(
+        {
+            "vehicle": {"type": kind, "speed": speed, "K_t_front": K_t, "K_t_rear": K_t},
+            "controller": {"type": "passive"},
+            "road": {"type": "sequence", "speed": speed, "segments": [rock, pothole]},
+            "sim": {"duration": duration or 1.9 / speed + lag, "initial_state": [0.0] * n},
+            "tire": tire,
+        }
+    )
+
+
+@pytest.mark.parametrize("kind", ["half_car", "full_car"])
+def test_every_wheel_of_a_vehicle_follows_the_locus_over_its_own_track(kind):
+    # Quasi-static (1 m/s, the tires x100): each hub rides the envelope of the profile under its own wheel, the
+    # front wheels at t and the rear ones (a + b) / v later; the right wheels see the pothole and not the rock.
+    config = _vehicle_experiment(kind, {"model": "rolling"})
+    c = simulate(config).columns
+    t = c["t"][::10]
+    road = make_road(config.road, config.vehicle.track_front)
+    lag = config.vehicle.rear_lag_s
+    from tsfnn.vehicle_interface import CORNER_TRACK, CORNERS
+
+    for corner in CORNERS[kind]:
+        tc = t - (lag if corner.startswith("r") else 0.0)
+        z_env, _ = envelope_reference(
+            lambda tt, tr=CORNER_TRACK[corner]: road.sample_track(tt, tr), tc, R, 1.0, spacing_m=0.0005
+        )
+        assert np.abs(c[f"z_u_{corner}"][::10] - z_env).max() < 1e-3, corner
+        crest = 0.03 if CORNER_TRACK[corner] == "left" else 0.0  # m: the rock is under the left track alone
+        # (sampled 5 mm apart: a rear wheel's crest falls between samples, 1.2 um below it)
+        assert z_env.max() == pytest.approx(crest, abs=1e-5) and z_env.min() == pytest.approx(-0.03, abs=1e-5)
+    # the front-left wheel climbs the rock before its foot, where the contact centre still reads 0 (0.5 m at 1 m/s)
+    point = simulate(_vehicle_experiment(kind, {"model": "contact"})).columns
+    first = CORNERS[kind][0]
+    early = (c["t"] > 0.47) & (c["t"] < 0.5)
+    assert c[f"z_u_{first}"][early].max() > 1e-3 and np.abs(point[f"z_u_{first}"][early]).max() < 1e-4
+
+
+def test_a_tiny_radius_is_the_vehicles_contact_tire_bit_for_bit():
+    kw = {"speed": 20.0, "K_t": PlantConfig().K_t, "duration": 0.4}
+    rolling = simulate(_vehicle_experiment("full_car", {"model": "rolling", "radius": 0.0001}, **kw)).columns
+    contact = simulate(_vehicle_experiment("full_car", {"model": "contact"}, **kw)).columns
+    assert np.abs(contact["F_z_rl"]).max() > 0  # the rear wheels pass the rock and the pothole too
+    for name in contact:
+        assert np.array_equal(rolling[name], contact[name]), name

@@ -395,11 +395,6 @@ def test_an_import_path_controller_runs_per_corner(tmp_path):
         ),
         ({"mismatch": {"I_yy_factor": 1.3}}, "mismatch.I_yy_factor", "the quarter car"),
         (
-            {"vehicle": {"type": "half_car"}, "tire": {"model": "rolling"}, "sim": {"initial_state": [0.0] * 8}},
-            "tire.model",
-            "the quarter car's only",
-        ),
-        (
             {"vehicle": {"type": "half_car"}, "faults": [{"corner": "fl"}], "sim": {"initial_state": [0.0] * 8}},
             "faults.0.corner",
             "no corner 'fl'",

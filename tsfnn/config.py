@@ -272,8 +272,8 @@ class TireConfig:
     """``[tire]``: ``tendon`` is eq. (1)'s bilateral spring-damper; ``contact`` a unilateral MuJoCo contact with
     the same K_t and C_t while in contact, so the wheel can leave the road (F_z = 0, never negative); ``rolling``
     the contact tire on the locus of a wheel of ``radius`` rolling over the profile (:mod:`tsfnn.rolling_tire`)
-    instead of the profile under the contact centre. The half and full car have ``tendon`` and ``contact`` at every
-    corner (``rolling`` is refused by name there)."""
+    instead of the profile under the contact centre. On the half and full car the model is every corner's, each wheel
+    rolling over its own track."""
 
     model: Literal["tendon", "contact", "rolling"] = "tendon"
     radius: float = 0.30  # m, the rolling tire's wheel (the models' wheel); only model = "rolling" has one
@@ -629,11 +629,6 @@ class ExperimentConfig:
                     f"must be the road's speed ({road.speed!r} m/s: the rear wheels follow the front ones on the same "
                     f"road), got {speed!r}",
                 )
-        require(
-            self.tire.model != "rolling",
-            "tire.model",
-            f'"rolling" is the quarter car\'s only, for now; the {kind} has "tendon" and "contact"',
-        )
         require(
             kind != "half_car" or self.mismatch.I_xx_factor == 1.0,
             "mismatch.I_xx_factor",

@@ -169,9 +169,10 @@ class Simulation:
         nominal = design_plant(config) if config.mismatch.active and plant.TYPE != "quarter_car" else plant
         one_corner = len(plant.corner_names) == 1  # the quarter car: its controller is a quarter car's itself
         # a vehicle's two tracks are track_front apart; the quarter car drives on the left one alone
-        road = make_road(config.road, None if vehicle_type(config) == "quarter_car" else config.vehicle.track_front)
-        if config.tire.model == "rolling":  # the wheel rides the locus of its rolling circle (tsfnn.rolling_tire)
-            road = RollingRoad(road, config.tire.radius, config.road.speed)
+        quarter = vehicle_type(config) == "quarter_car"
+        road = make_road(config.road, None if quarter else config.vehicle.track_front)
+        if config.tire.model == "rolling":  # each wheel rides the locus of its rolling circle (tsfnn.rolling_tire)
+            road = RollingRoad(road, config.tire.radius, config.road.speed if quarter else config.vehicle.speed)
         self.ran = config  # the trajectory's config: a controller object given here is named by its class
         whole = getattr(config.controller, "design", "corner") == "vehicle"
         self._owns_controller = controller is None  # built here, so closed here (close); a given one is the caller's

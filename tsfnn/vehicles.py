@@ -41,7 +41,8 @@ acceleration, which a rotation metric weighs. With the roll hinge nested in the 
 the pitch acceleration ddtheta exactly and its x component ddphi cos(theta) - dphi dtheta sin(theta), the roll
 acceleration to second order in the angles.
 
-The non-ideal plant (``[actuator]``, ``[sensors]``, ``[tire] model = "contact"``, ``[suspension]`` bump stops;
+The non-ideal plant (``[actuator]``, ``[sensors]``, ``[tire] model = "contact"`` or ``"rolling"`` (the contact tire on
+each wheel's locus, :mod:`tsfnn.rolling_tire`), ``[suspension]`` bump stops;
 ``docs/fidelity.md``) is the quarter car's (:mod:`tsfnn.plant`) at every corner, edited into the MJCF with
 :class:`mujoco.MjSpec` before compiling (``_Vehicle._compile_nonideal``); ``[mismatch]`` gives the truth's
 ``[vehicle]`` (:func:`make_plant`) while the controllers are designed on the nominal one (:func:`design_plant`).
@@ -115,9 +116,7 @@ class _Vehicle(MujocoPlant):
         self.config = vehicle
         actuator, sensors = actuator or ActuatorConfig(), sensors or SensorConfig()
         tire, suspension = tire or TireConfig(), suspension or SuspensionConfig()
-        if tire.model == "rolling":
-            raise ValueError(f'the {self.TYPE} has the "tendon" and "contact" tires only')
-        self.contact_tire = tire.model == "contact"
+        self.contact_tire = tire.model in ("contact", "rolling")  # the rolling tire is the contact tire on its locus
         self.bump_stops = suspension.travel_limit is not None
         nonideal = not actuator.ideal or sensors.active or self.contact_tire or self.bump_stops
         corners = self.corner_names
@@ -277,7 +276,7 @@ class _Vehicle(MujocoPlant):
             )
         radius = float(spec.geom(f"tire_{corners[0]}").size[0])  # the wheels' cylinders (m)
         for i, c in enumerate(corners):
-            if tire.model == "contact":
+            if self.contact_tire:
                 wheel = spec.body(f"wheel_{c}")
                 g = wheel.add_geom()
                 g.name, g.type, g.size = f"wheel_contact_{c}", mujoco.mjtGeom.mjGEOM_SPHERE, [radius, 0, 0]
