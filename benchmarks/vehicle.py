@@ -1,13 +1,15 @@
 """Speed of the half or full car's 20 s scenario against the bare MuJoCo loop of the same model (target:
 3x for the full car, passive and per-corner T-S FNN).
 
-    python benchmarks/vehicle.py [--vehicle full_car|half_car] [--repeats 3] [TYPE ...]
+    python benchmarks/vehicle.py [--vehicle full_car|half_car] [--repeats 3] [--set section.key=value ...] [TYPE ...]
 
 For each controller type (default passive and tsfnn, the paper's T-S FNN on each corner: four 3125-rule
 controllers on the full car): one warm-up run, then ``--repeats`` rounds of [bare loop, simulate()] alternated so
 that both see the same machine load; the best of each is kept and their ratio printed (simulate() / bare), in CPU
 time (``time.process_time``: the machine is shared) and wall time. The bare loop writes the road joints of every
 wheel (the rows the run writes) and calls ``mj_step``, nothing else, on the same model. The load average is printed.
+``--set`` overrides apply to every type (e.g. ``--set tire.model=rolling``: the bare loop then steps the contact
+tire's model, so the ratio is the rolling tire's cost over the physics it needs).
 
 Measured on branch vehicle (004accf and on main ec41b10 + 2 commits; one BLAS thread; a shared 2-core machine,
 load average 2.7-3.7), CPU-time ratio, best of 3, the range of two sessions: full car per-corner T-S FNN
@@ -69,12 +71,14 @@ def main(argv=None) -> int:
     ap.add_argument("types", nargs="*", default=["passive", "tsfnn"])
     ap.add_argument("--vehicle", choices=("full_car", "half_car"), default="full_car")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
     args = ap.parse_args(argv)
     path = EXPERIMENTS / f"{args.vehicle}.toml"
-    print(f"{path.name}, 20 s, dt 0.5 ms, control 1 ms; best of {args.repeats}; load {os.getloadavg()}")
+    sets = " ".join(args.sets)
+    print(f"{path.name} {sets}, 20 s, dt 0.5 ms, control 1 ms; best of {args.repeats}; load {os.getloadavg()}")
     print(f"{'controller':<12} {'bare cpu s':>10} {'run cpu s':>10} {'cpu ratio':>9} {'wall ratio':>10}")
     for name in args.types:
-        cfg = load_experiment(path, [] if name == "tsfnn" else [f'controller={{type="{name}"}}'])
+        cfg = load_experiment(path, ([] if name == "tsfnn" else [f'controller={{type="{name}"}}']) + args.sets)
         simulate(cfg)  # warm-up: caches, any one-time compilation
         bare, run = [], []
         for _ in range(args.repeats):

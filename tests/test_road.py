@@ -220,6 +220,7 @@ def test_resolved_road_round_trips_through_toml():
         ({"type": "iso8608", "road_class": "Z"}, "road.road_class"),
         ({"type": "bump", "speed": 0.0}, "road.speed"),
         ({"type": "bump", "length": -1.0}, "road.length"),
+        ({"type": "bump", "length": 5e-324}, "road.length"),  # 2 pi / length would be inf: 0 x inf at the edge
         ({"type": "pothole", "height": -0.01}, "road.height"),
         ({"type": "bump", "start": 1.0, "position": 3.0}, "road.position"),
         ({"type": "bump", "end": 3.0}, "road.end"),

@@ -174,7 +174,8 @@ class RoadConfig:
             require(self.position >= 0, "position", f"must be >= 0, got {self.position!r}")
             require(self.start == 0.0, "position", f"give start (s) or position (m), not both; start = {self.start!r}")
         if self.length is not None:
-            require(self.length > 0, "length", f"must be > 0, got {self.length!r}")
+            # (a subnormal length made a bump's wavenumber 2 pi / length infinite, and its leading edge 0 x inf)
+            require(self.length >= 1e-6, "length", f"must be >= 1e-6 m, got {self.length!r}")
         if self.end is not None:
             require(self.type in _EXTENDED, "end", f"only {', '.join(_EXTENDED)} have an end; type is {self.type!r}")
             require(self.length is None, "end", f"give end (s) or length (m), not both; length = {self.length!r}")
