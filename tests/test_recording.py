@@ -262,6 +262,104 @@ def test_road_speed_of_the_configuration():
     assert _road_speed(None) == 20.0
 
 
+# --------------------------------------------------------------------------------------------- the rolling tire
+
+ROCK_AND_POTHOLE = {  # the paper's 3 cm raised-cosine rock (0.3 m) and 3 cm pothole (0.5 m), 9.7 s earlier
+    "type": "sequence",
+    "segments": [
+        {"type": "bump", "start": 0.3, "height": 0.03, "length": 0.3},
+        {"type": "pothole", "start": 0.45, "height": 0.03, "length": 0.5},
+    ],
+}
+
+
+@pytest.fixture(scope="module")
+def rolling_runs(tmp_path_factory):
+    """The passive quarter car over the rock and the pothole with the rolling tire (R = 0.25 m) and the contact
+    tire, 0.6 s, recorded and read back."""
+    out = {}
+    for tire in ({"model": "rolling", "radius": 0.25}, {"model": "contact"}):
+        config = experiment_from_mapping(
+            {
+                "sim": {"duration": 0.6, "initial_state": [0.0] * 4},
+                "controller": {"type": "passive"},
+                "tire": tire,
+                "road": ROCK_AND_POTHOLE,
+            }
+        )
+        traj = simulate(config)
+        path = write_recording(traj, config, tmp_path_factory.mktemp(tire["model"]) / "recording.rrd")
+        out[tire["model"]] = (config, traj, _read(path)[0])
+    return out
+
+
+def test_the_rolling_tires_profile_is_the_road_not_the_locus(rolling_runs):
+    from tsfnn.road import make_road
+
+    config, traj, entities = rolling_runs["rolling"]
+    road = make_road(config.road)
+    t, strips = _column(entities, "/world/road_profile", "LineStrips3D:strips")
+    peaks = []
+    for k in range(len(t)):
+        pts = np.array(strips[k][0])
+        assert len(pts) == 201  # the whole strip, also beyond the run's ends (the road is known there)
+        surface = road.sample(t[k] + pts[:, 0].astype(float) / config.road.speed)[0]
+        np.testing.assert_allclose(pts[:, 2], surface + 0.002, atol=2e-6)  # float32 in rerun
+        peaks.append(pts[:, 2].max() - 0.002)
+    assert max(peaks) == pytest.approx(0.03, abs=5e-4)  # the rock's crest (sampled 2 cm apart)
+    assert min(np.array(s[0])[:, 2].min() for s in strips) == pytest.approx(-0.03 + 0.002, abs=5e-4)  # the pit
+    # The rock's foot reaches the contact centre at 0.3 s and its middle at 0.3075 s: the wheel is on its flank
+    # ahead, lifted 3.5 mm, and at 0.31 s 27 mm where the road under the centre is 22.5 mm (the locus is wider).
+    z_r = traj.columns["z_r"]
+    rows = np.rint(t / config.sim.dt).astype(int)
+    at_centre = np.array([np.array(s[0])[100, 2] for s in strips]) - 0.002  # the point at x = 0
+    np.testing.assert_allclose(at_centre, road.sample(t)[0], atol=2e-6)
+    for time_s, road_m, locus_m in ((0.3, 0.0, 0.0035), (0.31, 0.0225, 0.0269)):
+        k = int(np.argmin(np.abs(t - time_s)))
+        assert at_centre[k] == pytest.approx(road_m, abs=1e-6) and z_r[rows[k]] == pytest.approx(locus_m, abs=1e-4)
+    _, road_at = _column(entities, "/world/road", "Transform3D:translation")  # the strip: the road at the centre
+    np.testing.assert_allclose(np.array([v[0] for v in road_at])[:, 2], road.sample(t)[0], atol=1e-6)
+
+
+def test_the_rolling_wheel_has_its_radius_and_rests_on_the_road(rolling_runs):
+    config, traj, entities = rolling_runs["rolling"]
+    R = config.tire.radius
+    tire = [rb for s, rb in entities["/world/wheel/wheel_tire"] if s][0]
+    assert tire.column("Cylinders3D:radii").to_pylist()[0][0] == pytest.approx(R)
+    t, wheel = _column(entities, "/world/wheel", "Transform3D:translation")
+    rows = np.rint(t / config.sim.dt).astype(int)
+    np.testing.assert_allclose(np.array([v[0] for v in wheel])[:, 2], R + traj.columns["z_u"][rows], atol=1e-6)
+    # the tire spring runs from the locus z_r (its other end in the model) to the hub
+    _, spring = _column(entities, "/world/tire_spring", "Transform3D:translation")
+    _, scale = _column(entities, "/world/tire_spring", "Transform3D:scale")
+    foot = np.array([v[0] for v in spring])[:, 2]
+    np.testing.assert_allclose(foot, traj.columns["z_r"][rows], atol=1e-6)
+    np.testing.assert_allclose(foot + np.array([v[0] for v in scale])[:, 2], R + traj.columns["z_u"][rows], atol=1e-6)
+    # the touching point: the circle of radius R on it has its centre on the locus z_r
+    tt, touch = _column(entities, "/world/tire_touch", "Points3D:positions")
+    np.testing.assert_allclose(tt, t)
+    p = np.array([v[0] for v in touch], dtype=float)
+    centre = p[:, 2] - 0.002 + np.sqrt(R * R - p[:, 0] ** 2) - R
+    np.testing.assert_allclose(centre, traj.columns["z_r"][rows], atol=1e-5)
+    at_foot, past = (int(np.argmin(np.abs(t - s))) for s in (0.3, 0.31))
+    assert p[at_foot, 0] > 0.05  # the rock's foot under the contact centre: the wheel rests on its flank ahead
+    assert p[past, 0] < -0.01  # past its middle: on the crest behind
+    assert np.abs(p[t < 0.25, 0]).max() == 0.0  # on the flat road: under the contact centre
+
+
+def test_the_contact_tires_recording_keeps_z_r(rolling_runs):
+    config, traj, entities = rolling_runs["contact"]
+    t, strips = _column(entities, "/world/road_profile", "LineStrips3D:strips")
+    for k in (0, 29, len(t) - 1):
+        pts = np.array(strips[k][0])
+        want = np.interp(t[k] + pts[:, 0].astype(float) / 20.0, traj.columns["t"], traj.columns["z_r"])
+        np.testing.assert_allclose(pts[:, 2], want + 0.002, atol=2e-6)
+        assert pts[:, 0].max() <= 20.0 * (traj.columns["t"][-1] - t[k]) + 1e-6  # nothing past the run's end
+    tire = [rb for s, rb in entities["/world/wheel/wheel_tire"] if s][0]
+    assert tire.column("Cylinders3D:radii").to_pylist()[0][0] == pytest.approx(0.30)  # the model file's
+    assert "/world/tire_touch" not in entities
+
+
 # --------------------------------------------------------------------------------------------- half and full car
 
 

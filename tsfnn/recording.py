@@ -196,8 +196,11 @@ def _xyzw(wxyz: np.ndarray) -> list[float]:
     return [x, y, z, w]
 
 
-def _log_geoms(rec: Scope, model: mujoco.MjModel, body: int, entity: str) -> list[str]:
-    """Log the visual geoms (group 2: boxes, cylinders) of ``body`` under ``entity``, static, in the body's frame."""
+def _log_geoms(
+    rec: Scope, model: mujoco.MjModel, body: int, entity: str, radii: dict[str, float] | None = None
+) -> list[str]:
+    """Log the visual geoms (group 2: boxes, cylinders) of ``body`` under ``entity``, static, in the body's frame;
+    ``radii`` (m) replaces the model's radius of the cylinders it names (the rolling tire's wheel)."""
     import rerun as rr
 
     logged = []
@@ -215,7 +218,7 @@ def _log_geoms(rec: Scope, model: mujoco.MjModel, body: int, entity: str) -> lis
             # MuJoCo's cylinder size is (radius, half-length) along the geom's z, as rerun's cylinder axis.
             arch = rr.Cylinders3D(
                 lengths=[2 * size[1]],
-                radii=[size[0]],
+                radii=[(radii or {}).get(name, size[0])],
                 centers=[pos],
                 quaternions=[quat],
                 colors=[color],
@@ -464,7 +467,8 @@ def log_run(
 
 
 def _log_frames(rec, model, car, config, cols, t, frames, force_scale) -> None:
-    """The 3D frames at the display rate: body transforms, springs, force arrow, road profile."""
+    """The 3D frames at the display rate: body transforms, springs, force arrow, road profile (and, with the
+    rolling tire, the point where the wheel rests on the road)."""
     import rerun as rr
 
     rest = {b: float(model.body_pos[i][2]) for b, i in car.body_id.items()}  # rest heights of the bodies, m
@@ -473,17 +477,37 @@ def _log_frames(rec, model, car, config, cols, t, frames, force_scale) -> None:
         sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name)
         site[name] = (int(model.site_bodyid[sid]), np.array(model.site_pos[sid], dtype=float))
     body_name = {i: b for b, i in car.body_id.items()}
-    disp = {"road": cols["z_r"], "wheel": cols["z_u"], "chassis": cols["z_s"]}
+    # What the bodies' sites (the springs' ends) follow, at the frames: the trajectory's displacements.
+    disp = {"road": cols["z_r"][frames], "wheel": cols["z_u"][frames], "chassis": cols["z_s"][frames]}
+    drawn = dict(disp)  # where the bodies are drawn: the same, but with the rolling tire
+    radius = _rolling_radius_m(config)
+    speed = _road_speed(getattr(config, "road", None))
+    surface = None
+    if radius is not None:
+        # The rolling tire's z_r is the locus of the wheel's centre over the road (tsfnn.rolling_tire), not the
+        # road: the road strip is drawn at the road's own height under the contact centre and the profile line
+        # from the road itself (surface), the wheel with the rolling wheel's radius R, its centre at R + z_u (R
+        # is its rest height, as the model's radius is the other tires'). The tire spring still runs from z_r
+        # to the hub: z_r is the spring's other end in the model (the contact tire driven by the locus). Where
+        # the wheel rests on the road ahead of or behind the contact centre (a crest under its front, the far
+        # edge of a pit it bridges), that end is above the road under the centre, and the spring's foot floats
+        # above the strip; /world/tire_touch marks the point where the wheel touches the road.
+        rest["wheel"] = radius
+        speed = float(config.road.speed)  # the speed the locus takes the road at (tsfnn.sim builds RollingRoad so)
+        from .road import make_road
+
+        surface = _surface_sampler(make_road(config.road).sample, t, float(config.sim.dt), speed, _STRIP_REACH_M)
+        drawn["road"] = surface(t[frames])
     tf = rr.TimeColumn(TIMELINE, duration=t[frames])
     # Bodies: world-frame translation = rest height + displacement (the joints are vertical slides).
     for body in ("road", "wheel", "chassis"):
-        z = rest[body] + disp[body][frames]
+        z = rest[body] + drawn[body]
         xyz = np.column_stack([np.zeros_like(z), np.zeros_like(z), z])
         rec.send_columns(f"/world/{body}", indexes=[tf], columns=rr.Transform3D.columns(translation=xyz))
 
     def site_z(name: str) -> np.ndarray:
         b, p = site[name]
-        return rest[body_name[b]] + disp[body_name[b]][frames] + p[2]
+        return rest[body_name[b]] + disp[body_name[b]] + p[2]
 
     # Drawn in front of the tire (towards the default eye at -y) so that the tire does not hide them; the
     # suspension beside the tire's axis so that the two coils do not read as one.
@@ -521,7 +545,13 @@ def _log_frames(rec, model, car, config, cols, t, frames, force_scale) -> None:
     )
     vec = np.column_stack([np.zeros_like(u), np.zeros_like(u), scale * u])
     rec.send_columns("/world/chassis/actuator_force", indexes=[tf], columns=rr.Arrows3D.columns(vectors=vec))
-    _log_road_profile(rec, model, t, cols["z_r"], frames, _road_speed(getattr(config, "road", None)), tf)
+    _log_road_profile(rec, model, t, cols["z_r"], frames, speed, tf, surface)
+    if surface is not None:
+        xi, z_touch = _touch_points(surface, t[frames], radius, speed)
+        y = -(_strip_half_width(model) + 0.01)  # on the profile line
+        xyz = np.column_stack([xi, np.full_like(xi, y), z_touch + 0.002])
+        rec.log("/world/tire_touch", rr.Points3D.from_fields(colors=[(230, 90, 20)], radii=[0.012]), static=True)
+        rec.send_columns("/world/tire_touch", indexes=[tf], columns=rr.Points3D.columns(positions=xyz))
 
 
 def _frame_rows(n: int, dt: float, rate: float) -> np.ndarray:
@@ -544,8 +574,10 @@ def _log_static(rec, model, car, config, traj) -> None:
     import rerun as rr
 
     rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    radius = _rolling_radius_m(config)
+    radii = None if radius is None else {"wheel_tire": radius}  # the rolling wheel's size, not the model file's
     for body, i in car.body_id.items():
-        _log_geoms(rec, model, i, f"/world/{body}")
+        _log_geoms(rec, model, i, f"/world/{body}", radii)
     _log_run_texts(rec, config, traj)
 
 
@@ -596,22 +628,30 @@ def _log_spring(rec, name, z_bottom, z_top, xy, tf, t, stiffness, label, nominal
     )
 
 
-def _log_road_profile(rec, model, t, z_r, frames, speed, tf) -> None:
-    """z_r ahead of the wheel: point x shows z_r(t + x / speed); x over the road strip's length, 2 cm apart."""
+def _strip_half_width(model) -> float:
+    g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "road_strip")
+    return float(model.geom_size[g][1]) if g >= 0 else 0.25
+
+
+def _log_road_profile(rec, model, t, z_r, frames, speed, tf, surface=None) -> None:
+    """z_r ahead of the wheel: point x shows z_r(t + x / speed); x over the road strip's length, 2 cm apart.
+    ``surface``: the road's own height at any time (:func:`_surface_sampler`), drawn instead of z_r over the whole
+    strip (the rolling tire, whose z_r is the wheel's locus)."""
     import rerun as rr
 
     g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "road_strip")
     half, half_y = (float(model.geom_size[g][0]), float(model.geom_size[g][1])) if g >= 0 else (2.0, 0.25)
     x = np.arange(-half, half + 1e-9, 0.02)  # (m,)
     tq = t[frames][:, None] + x[None, :] / speed  # (frames, m) time at which each point is under the wheel
-    known = (tq >= t[0]) & (tq <= t[-1])  # z_r is known only over the run
+    # z_r is known only over the run; the road itself everywhere
+    known = (tq >= t[0]) & (tq <= t[-1]) if surface is None else np.ones(tq.shape, dtype=bool)
     lengths = known.sum(axis=1)
     pts = np.zeros(tq.shape + (3,), dtype=np.float32)  # (frames, m, 3)
     pts[..., 0] = x
     # Along the strip's front edge (towards the default eye) and just above its top, so that neither a rock nor
     # a pothole (below the flat strip's top) is hidden by the strip.
     pts[..., 1] = -(half_y + 0.01)
-    pts[..., 2] = np.interp(tq, t, z_r) + 0.002
+    pts[..., 2] = (np.interp(tq, t, z_r) if surface is None else surface(tq)) + 0.002
     pts = pts[known]
     rec.log("/world/road_profile", rr.LineStrips3D.from_fields(colors=[(250, 220, 60)], radii=[-2.0]), static=True)
     rec.send_columns(
@@ -619,6 +659,56 @@ def _log_road_profile(rec, model, t, z_r, frames, speed, tf) -> None:
         indexes=[tf],
         columns=[_strips_column(pts, lengths)],
     )
+
+
+#: How far from the contact centre (m) the quarter car's drawing asks for the road: the road strip's half length
+#: (models/quarter_car.xml) and more.
+_STRIP_REACH_M = 2.5
+
+
+def _rolling_radius_m(config) -> float | None:
+    """The rolling tire's wheel radius ``[tire] radius`` (m); None with the other tires, whose z_r is the road."""
+    tire = getattr(config, "tire", None)
+    return float(tire.radius) if getattr(tire, "model", None) == "rolling" else None
+
+
+def _surface_sampler(sample, t: np.ndarray, dt: float, speed_mps: float, reach_m: float):
+    """``surface(times) -> z`` (m): the road's own height at any time within ``reach_m / speed_mps`` of the run.
+
+    ``sample`` (:meth:`tsfnn.road.Road.sample`, or a track's) is evaluated once, on a uniform grid from ``t[0]``
+    (so that the run's rows are grid points) of step ``dt / m``, at most :data:`tsfnn.rolling_tire.MAX_SPACING_M`
+    of road apart, over the run and ``reach_m`` of road either side; ``surface`` interpolates it linearly (exact at
+    the grid points). One uniform sampling is what a random road evaluates fast (its chirp-z path); at scattered
+    times it would sum every harmonic at every point.
+    """
+    from .rolling_tire import MAX_SPACING_M
+
+    m = max(1, math.ceil(speed_mps * dt / MAX_SPACING_M - 1e-9))
+    step = dt / m
+    pad = math.ceil(reach_m / speed_mps / step) + 1
+    count = math.ceil((float(t[-1]) - float(t[0])) / step - 1e-9)
+    tt = float(t[0]) + step * np.arange(-pad, count + pad + 1)
+    z = np.asarray(sample(tt)[0], dtype=float)
+    return lambda times: np.interp(times, tt, z)
+
+
+def _touch_points(surface, t: np.ndarray, radius_m: float, speed_mps: float) -> tuple[np.ndarray, np.ndarray]:
+    """Where the rolling wheel rests on the road at the times ``t``: (xi, z) in m, xi from the contact centre
+    (forward +), z the road's height there.
+
+    The point of the maximum of ``z(t + xi / v) + sqrt(R^2 - xi^2) - R`` over |xi| <= R, on offsets at most
+    :data:`tsfnn.rolling_tire.MAX_SPACING_M` apart: the touching point of :func:`tsfnn.rolling_tire.envelope`, whose
+    maximum is the trajectory's z_r (the contact centre itself, xi = 0, on a flat road).
+    """
+    from .rolling_tire import MAX_SPACING_M
+
+    half = max(1, math.ceil(radius_m / MAX_SPACING_M))
+    xi = radius_m * np.arange(-half, half + 1) / half  # (k,) m, xi = 0 in the middle
+    lift = np.sqrt(np.maximum(radius_m * radius_m - xi * xi, 0.0)) - radius_m  # m, <= 0
+    z = surface(np.asarray(t, dtype=float)[:, None] + xi[None, :] / speed_mps)  # (frames, k)
+    best = np.argmax(z + lift, axis=1)  # the first maximum: the rear-most of equal ones
+    rows = np.arange(len(best))
+    return xi[best], z[rows, best]
 
 
 def _strips_column(points: np.ndarray, lengths: np.ndarray):
