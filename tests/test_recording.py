@@ -467,6 +467,61 @@ def test_vehicle_road_profile_passes_under_both_axles(vehicle_runs):
     assert max(np.array(s[0])[:, 2].max() for s in strips) > 0.025  # the 3 cm bump is drawn
 
 
+@pytest.mark.parametrize("vehicle", ["full_car", "half_car"])
+def test_a_rolling_vehicles_recording_draws_the_road_and_its_wheels(vehicle, tmp_path):
+    """A passive half and full car with the rolling tire (R = 0.25 m) over a 3 cm, 0.3 m rock on the left track:
+    the profiles, the road pads and the touching points are the road itself, the wheels R in radius at R + z_u_c,
+    the tire springs from the locus z_r_c."""
+    pytest.importorskip("tsfnn.vehicles")
+    from tsfnn.road import make_road
+    from tsfnn.vehicle_interface import CORNER_TRACK, corner_positions
+
+    R = 0.25
+    config = experiment_from_mapping(
+        {
+            "vehicle": {"type": vehicle},
+            "sim": {"duration": 0.6},
+            "controller": {"type": "passive"},
+            "tire": {"model": "rolling", "radius": R},
+            "road": {"type": "bump", "start": 0.2, "height": 0.03, "length": 0.3, "track": "left"},
+        }
+    )
+    traj = simulate(config)
+    entities = _read(write_recording(traj, config, tmp_path / "recording.rrd"))[0]
+    v = config.vehicle
+    road = make_road(config.road, v.track_front)
+    t, strips = _column(entities, "/world/road_profile/left", "LineStrips3D:strips")
+    rows = np.rint(t / config.sim.dt).astype(int)
+    x = np.arange(-v.b - 1.5, v.a + 1.5 + 1e-9, 0.04)
+    for k, strip in enumerate(strips):
+        pts = np.array(strip[0])
+        assert len(pts) == len(x)  # the whole length, also where the front wheel passed before t = 0
+        want = road.sample_track(t[k] + (pts[:, 0].astype(float) - v.a) / v.speed, "left")[0]
+        np.testing.assert_allclose(pts[:, 2], want + 0.002, atol=5e-5)  # linear between 5 mm samples, float32
+    peak = max(np.array(s[0])[:, 2].max() for s in strips) - 0.002
+    assert 0.029 < peak < 0.03 + 1e-6  # the 3 cm rock, sampled 4 cm apart each 10 ms
+    for c, (xc, _) in corner_positions(config).items():
+        lag = (v.a + v.b) / v.speed if c.startswith("r") else 0.0
+        surface = road.sample_track(t - lag, CORNER_TRACK[c])[0]
+        tire = [rb for s, rb in entities[f"/world/{c}/wheel/tire"] if s][0]
+        assert tire.column("Cylinders3D:radii").to_pylist()[0][0] == pytest.approx(R)
+        _, wheel = _column(entities, f"/world/{c}/wheel", "Transform3D:translation")
+        np.testing.assert_allclose(np.array([w[0] for w in wheel])[:, 2], R + traj[f"z_u_{c}"][rows], atol=1e-6)
+        _, pad = _column(entities, f"/world/{c}/road", "Transform3D:translation")
+        np.testing.assert_allclose(np.array([p[0] for p in pad])[:, 2], surface, atol=5e-5)
+        _, spring = _column(entities, f"/world/{c}/tire_spring", "Transform3D:translation")
+        np.testing.assert_allclose(np.array([s[0] for s in spring])[:, 2], traj[f"z_r_{c}"][rows], atol=1e-6)
+        _, touch = _column(entities, f"/world/{c}/tire_touch", "Points3D:positions")
+        p = np.array([q[0] for q in touch], dtype=float)
+        xi = p[:, 0] - xc
+        centre = p[:, 2] - 0.002 + np.sqrt(np.maximum(R * R - xi * xi, 0.0)) - R
+        np.testing.assert_allclose(centre, traj[f"z_r_{c}"][rows], atol=5e-5)  # on the locus
+        if CORNER_TRACK[c] == "left":
+            assert np.abs(traj[f"z_r_{c}"][rows] - surface).max() > 2e-3  # the locus is not the road
+            if not lag:  # the rock's foot under the front contact centre at 0.2 s: the wheel on its flank ahead
+                assert xi[int(np.argmin(np.abs(t - 0.2)))] > 0.05
+
+
 def test_vehicle_recording_verifies(vehicle_runs):
     path = vehicle_runs["full_car"][2]
     proc = subprocess.run(

@@ -1024,7 +1024,7 @@ def _log_vehicle_static(rec, config, corners) -> None:
             f"/world/{c}/wheel/tire",
             rr.Cylinders3D(
                 lengths=[2 * _WHEEL_HALF_WIDTH_M],
-                radii=[wheel_radius_m(vehicle_type(config))],
+                radii=[_vehicle_wheel_radius_m(config)],
                 quaternions=[axle],
                 colors=[(25, 25, 25)],
                 fill_mode="solid",
@@ -1042,8 +1042,42 @@ def _log_vehicle_static(rec, config, corners) -> None:
         )
 
 
+def _vehicle_wheel_radius_m(config) -> float:
+    """The drawn wheel's radius (m): the rolling tire's ``[tire] radius``, else the model file's."""
+    radius = _rolling_radius_m(config)
+    return radius if radius is not None else wheel_radius_m(vehicle_type(config))
+
+
+def _track_surfaces(config, corners, t) -> dict:
+    """With the rolling tire, ``{track: surface(times) -> z}`` (m): each track's road itself (tsfnn.road.make_road
+    as tsfnn.sim builds it, not the wheels' locus), at the times its front wheel passes over it, over the run and
+    as far either side as the drawing reaches (:func:`_surface_sampler`); {} with the other tires."""
+    if _rolling_radius_m(config) is None:
+        return {}
+    from .road import make_road
+
+    v = config.vehicle
+    road = make_road(config.road, v.track_front)
+    reach = float(v.a) + float(v.b) + 2.5  # m: the profile from 1.5 m behind the rear axle, the touching points
+    speed, dt = _vehicle_speed(config), float(config.sim.dt)
+    tracks = sorted({CORNER_TRACK[c] for c in corners})
+    return {
+        track: _surface_sampler(lambda tt, track=track: road.sample_track(tt, track), t, dt, speed, reach)
+        for track in tracks
+    }
+
+
 def _log_vehicle_frames(rec, config, corners, cols, t, frames, force_scale) -> None:
-    """The 3D frames at the display rate: chassis pose, road pads, wheels, springs, force arrows, road profiles."""
+    """The 3D frames at the display rate: chassis pose, road pads, wheels, springs, force arrows, road profiles
+    (and, with the rolling tire, the point where each wheel rests on the road, ``/world/<c>/tire_touch``).
+
+    With the rolling tire the trajectory's z_r_c is the locus of the wheel's centre over its track
+    (tsfnn.rolling_tire), not the road: the road pad is drawn at the road's own height under the contact centre
+    and the track profiles from the road itself, the wheel with ``[tire] radius`` R, its centre at R + z_u_c. The
+    tire spring still runs from z_r_c to the hub: z_r_c is the spring's other end in the model (the contact tire
+    driven by the locus); where the wheel rests on the road ahead of or behind the contact centre, that end is
+    above the pad, and the spring's foot floats above it.
+    """
     import rerun as rr
     from scipy.spatial.transform import Rotation
 
@@ -1055,13 +1089,25 @@ def _log_vehicle_frames(rec, config, corners, cols, t, frames, force_scale) -> N
     xyz = np.column_stack([np.zeros_like(z), np.zeros_like(z), CG_HEIGHT_M + z])
     rec.send_columns("/world/chassis", indexes=[tf], columns=rr.Transform3D.columns(translation=xyz, quaternion=quat))
     pos = corner_positions(config)
-    radius = wheel_radius_m(vehicle_type(config))  # m
+    radius = _vehicle_wheel_radius_m(config)  # m
     scale = force_scale if force_scale is not None else 0.3 / float(config.vehicle.u_max)
+    surfaces = _track_surfaces(config, corners, t)
+    speed = _vehicle_speed(config)
     for c in corners:
         x, y = pos[c]
         zr, zu, zs = cols[f"z_r_{c}"][frames], cols[f"z_u_{c}"][frames], cols[f"z_s_{c}"][frames]
         one = np.ones_like(zr)
-        for body, height in (("road", zr), ("wheel", radius + zu)):
+        pad = zr
+        if surfaces:  # the rolling tire: the pad on the road under the contact centre, the touching point marked
+            lag = (float(config.vehicle.a) + float(config.vehicle.b)) / speed if c.startswith("r") else 0.0
+            track = surfaces[CORNER_TRACK[c]]
+            pad = track(t[frames] - lag)
+            xi, z_touch = _touch_points(lambda q, track=track, lag=lag: track(q - lag), t[frames], radius, speed)
+            ent = f"/world/{c}/tire_touch"
+            rec.log(ent, rr.Points3D.from_fields(colors=[(230, 90, 20)], radii=[0.012]), static=True)
+            xyz = np.column_stack([x + xi, (y + _SIDE_M) * one, z_touch + 0.002])  # on the track's profile line
+            rec.send_columns(ent, indexes=[tf], columns=rr.Points3D.columns(positions=xyz))
+        for body, height in (("road", pad), ("wheel", radius + zu)):
             xyz = np.column_stack([x * one, y * one, height])
             rec.send_columns(f"/world/{c}/{body}", indexes=[tf], columns=rr.Transform3D.columns(translation=xyz))
         hub, mount = radius + zu, _MOUNT_HEIGHT_M + zs
@@ -1077,15 +1123,16 @@ def _log_vehicle_frames(rec, config, corners, cols, t, frames, force_scale) -> N
         ent = f"/world/{c}/actuator_force"
         rec.log(ent, rr.Arrows3D.from_fields(colors=[(140, 50, 200)], radii=[0.015]), static=True)
         rec.send_columns(ent, indexes=[tf], columns=rr.Arrows3D.columns(origins=origins, vectors=vec))
-    _log_track_profiles(rec, config, corners, cols, t, frames, tf)
+    _log_track_profiles(rec, config, corners, cols, t, frames, tf, surfaces)
 
 
-def _log_track_profiles(rec, config, corners, cols, t, frames, tf) -> None:
+def _log_track_profiles(rec, config, corners, cols, t, frames, tf, surfaces=None) -> None:
     """The road of each track along the car, from behind the rear axle to ahead of the front one, 4 cm apart.
 
     The point at x (from the CG) is under the front axle (x = a) at t + (x - a) / speed. The front wheel's z_r
     gives the track at the times of the run; the rear wheel's (which sees it (a + b) / speed later) gives the part
-    the front wheel passed before the run began.
+    the front wheel passed before the run began. ``surfaces`` (:func:`_track_surfaces`, the rolling tire, whose
+    z_r is the wheel's locus): each track's road itself, everywhere along the car.
     """
     import rerun as rr
 
@@ -1108,11 +1155,16 @@ def _log_track_profiles(rec, config, corners, cols, t, frames, tf) -> None:
             if rear
             else cols[f"z_r_{front[0]}"]
         )
-        known = (tq >= ts[0]) & (tq <= ts[-1])
+        if surfaces:
+            known = np.ones(tq.shape, dtype=bool)
+            z = surfaces[track](tq)
+        else:
+            known = (tq >= ts[0]) & (tq <= ts[-1])
+            z = np.interp(tq, ts, zs)
         pts = np.zeros(tq.shape + (3,), dtype=np.float32)
         pts[..., 0] = x
         pts[..., 1] = pos[front[0]][1] + _SIDE_M
-        pts[..., 2] = np.interp(tq, ts, zs) + 0.002
+        pts[..., 2] = z + 0.002
         ent = f"/world/road_profile/{track}"
         rec.log(ent, rr.LineStrips3D.from_fields(colors=[(250, 220, 60)], radii=[-2.0]), static=True)
         rec.send_columns(ent, indexes=[tf], columns=[_strips_column(pts[known], known.sum(axis=1))])
