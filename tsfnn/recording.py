@@ -17,6 +17,7 @@ entity                          content
                                 ``chassis_mount``; colour, width and label follow K_a (red and thick when faulted)
 ``/world/tire_spring``          the same between ``road_contact`` and ``wheel_hub``, following K_t
 ``/world/road_profile``         LineStrips3D: z_r ahead of (and behind) the wheel, x = speed (t' - t)
+``/world/tire_touch``           the rolling tire only: Points3D where the wheel touches the road (below)
 ``/signals/<column>``           Scalars of every trajectory column but ``t`` (which is the timeline), full rate
 ``/reference/r_1``, ``r_3``     the references of Figs. 4-5 (0 m)
 ``/internals/<name>``           the controller's ``signals`` (held values, logged where they change), plus
@@ -31,6 +32,11 @@ A half or full car (``[vehicle] type``) is drawn from the [vehicle] dimensions i
 by heave, pitch and roll), per corner ``/world/<c>/{road,wheel,suspension_spring,tire_spring,actuator_force}``,
 ``/world/road_profile/{left,right}``, every column under ``/signals/``, the travel under ``/derived/travel_<c>``
 (the "vehicles" section below; docs/recording.md).
+
+With the rolling tire (``[tire] model = "rolling"``) z_r is the locus of the wheel's centre (tsfnn.rolling_tire),
+not the road: the profile lines and the road strip (pads) are drawn from the road itself (tsfnn.road.make_road),
+the wheels with ``[tire] radius``, the tire springs from z_r to the hub, and ``tire_touch`` marks where each wheel
+rests on the road (:func:`_log_frames`). With the other tires z_r is the road, and the drawing uses it.
 
 The 3D frames go at ``display_rate_hz`` (100 Hz by default); the continuous signals at every physics step. Signals
 that are held between updates (``u``, ``u_cmd``, the controller internals: zero-order hold over the control period;
@@ -887,9 +893,9 @@ def _log_events(rec, traj, plots: dict[str, np.ndarray] | None = None) -> None:
 # trajectory's z_s_c, the contract's small-angle corner heights z - x_c theta + y_c phi. The two differ at second
 # order: x_c (1 - cos theta), under 0.1 mm at 0.01 rad and x_c = 1.8 m.
 
-# The drawing (m): the wheel's half width (its radius is the model file's, tsfnn.vehicle_interface.wheel_radius_m),
-# the CG's height at rest, the chassis box's half height and overhang beyond the axles; the springs and the force
-# arrow stand 0.22 m from the wheel towards the default eye (-y).
+# The drawing (m): the wheel's half width (its radius is the model file's, tsfnn.vehicle_interface.wheel_radius_m,
+# or the rolling tire's [tire] radius), the CG's height at rest, the chassis box's half height and overhang beyond
+# the axles; the springs and the force arrow stand 0.22 m from the wheel towards the default eye (-y).
 _WHEEL_HALF_WIDTH_M = 0.10
 CG_HEIGHT_M = 0.80
 _BOX_HALF_HEIGHT_M = 0.12
