@@ -347,6 +347,18 @@ def test_the_rolling_wheel_has_its_radius_and_rests_on_the_road(rolling_runs):
     assert np.abs(p[t < 0.25, 0]).max() == 0.0  # on the flat road: under the contact centre
 
 
+def test_a_cut_rolling_run_is_recorded(rolling_runs, tmp_path):
+    from tsfnn.recording import _frame_rows
+    from tsfnn.sim import Trajectory
+
+    config, traj, _ = rolling_runs["rolling"]
+    for m in (1, 2, 601):
+        cut = Trajectory(columns={k: v[:m] for k, v in traj.columns.items()}, events=list(traj.events))
+        entities = _read(write_recording(cut, config, tmp_path / f"cut{m}.rrd"))[0]
+        t, touch = _column(entities, "/world/tire_touch", "Points3D:positions")
+        assert len(t) == len(touch) == len(_frame_rows(m, config.sim.dt, 100.0))
+
+
 def test_the_contact_tires_recording_keeps_z_r(rolling_runs):
     config, traj, entities = rolling_runs["contact"]
     t, strips = _column(entities, "/world/road_profile", "LineStrips3D:strips")
