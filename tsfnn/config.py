@@ -49,6 +49,8 @@ __all__ = [
     "VehicleConfig",
     "VEHICLE_TYPES",
     "CORNERS",
+    "AXLES",
+    "axle_of",
     "ExperimentConfig",
     "from_mapping",
     "load_experiment",
@@ -212,27 +214,97 @@ class FaultConfig:
 # for bit, unless a section asks. The checks against sim.dt are in ExperimentConfig.validate.
 
 
+#: The axles of the per-axle overrides ``<key>_front`` and ``<key>_rear`` of ``[actuator]`` and ``[suspension]``.
+AXLES = ("front", "rear")
+
+
+def axle_of(corner: str) -> str:
+    """The axle of a half or full car's ``corner``: ``"front"`` for f, fl, fr, ``"rear"`` for r, rl, rr."""
+    return "front" if corner.startswith("f") else "rear"
+
+
+class _AxleOverrides:
+    """Per-axle overrides of a non-ideal section on the half and full car: each key in ``AXLE_KEYS`` has the
+    optional fields ``<key>_front`` and ``<key>_rear`` (None: the section's own value at that axle). The quarter
+    car (one corner) refuses them by name (:meth:`ExperimentConfig.validate`).
+
+    An override only replaces a value, so None in an override never means "none" where the key's own None does
+    (``rate_limit``, ``travel_limit``: unlimited): an axle is unlimited when neither the section's key nor its own
+    override is set. To limit one axle alone, set its override and leave the section's key out."""
+
+    AXLE_KEYS: tuple[str, ...] = ()
+
+    def axle_value(self, key: str, axle: str) -> Any:
+        """``key``'s value at ``axle`` (``"front"``, ``"rear"``): its override if set, else the section's."""
+        value = getattr(self, f"{key}_{axle}")
+        return getattr(self, key) if value is None else value
+
+    def at_axle(self, axle: str):
+        """The section's plain values at ``axle``: the same section with every override resolved and unset."""
+        plain = {k: self.axle_value(k, axle) for k in self.AXLE_KEYS}
+        plain.update({f"{k}_{a}": None for k in self.AXLE_KEYS for a in AXLES})
+        return dataclasses.replace(self, **plain)
+
+    def at_corner(self, corner: str):
+        """The section's plain values at ``corner`` (a vehicle's f, r, fl, fr, rl, rr: :func:`axle_of`); the
+        quarter car's ``""`` is the section as written."""
+        return self.at_axle(axle_of(corner)) if corner else self
+
+    def overrides(self) -> tuple[str, ...]:
+        """The names of the overrides that are set."""
+        return tuple(f"{k}_{a}" for k in self.AXLE_KEYS for a in AXLES if getattr(self, f"{k}_{a}") is not None)
+
+    def values_of(self, key: str) -> tuple[tuple[str, Any], ...]:
+        """(name, value) of ``key`` and of each of its overrides that is set: what a check of ``key`` checks."""
+        return ((key, getattr(self, key)),) + tuple(
+            (f"{key}_{a}", getattr(self, f"{key}_{a}")) for a in AXLES if getattr(self, f"{key}_{a}") is not None
+        )
+
+    def resolved_keys(self) -> tuple[str, ...]:
+        """The section's own keys, and the overrides only when set (a resolved config without them reads as
+        before)."""
+        own = tuple(f.name for f in dataclasses.fields(self) if not f.name.endswith(("_front", "_rear")))
+        return own + self.overrides()
+
+
 @dataclass(frozen=True)
-class ActuatorConfig:
+class ActuatorConfig(_AxleOverrides):
     """``[actuator]``: the force does not appear the instant it is asked for.
 
     command -> saturation +-u_max -> rate limit (per physics step) -> dead time -> first-order lag -> force; on a
-    half or full car the same at every corner's actuator, each its own.
+    half or full car the same at every corner's actuator, each its own, unless an axle's ``<key>_front`` /
+    ``<key>_rear`` says otherwise (:class:`_AxleOverrides`: a rear axle without a rate limit while the front has
+    one is ``rate_limit_front`` alone).
     """
 
     time_constant: float = 0.0  # s, first-order lag tau (MuJoCo dyntype="filter"); 0 = none. Hydraulic: ~1/60 s
     rate_limit: float | None = None  # N/s, |du/dt| of the force command; none = unlimited
     delay: float = 0.0  # s, dead time (MuJoCo actuator delay); 0 = none
+    # the half and full car's axles; none = the value above
+    time_constant_front: float | None = None  # s
+    time_constant_rear: float | None = None  # s
+    rate_limit_front: float | None = None  # N/s
+    rate_limit_rear: float | None = None  # N/s
+    delay_front: float | None = None  # s
+    delay_rear: float | None = None  # s
+
+    AXLE_KEYS = ("time_constant", "rate_limit", "delay")
 
     def validate(self) -> None:
-        require(self.time_constant >= 0, "time_constant", f"must be >= 0, got {self.time_constant!r}")
-        require(self.delay >= 0, "delay", f"must be >= 0, got {self.delay!r}")
-        if self.rate_limit is not None:
-            require(self.rate_limit > 0, "rate_limit", f"must be > 0 (or left out for none), got {self.rate_limit!r}")
+        for name, value in self.values_of("time_constant"):
+            require(value >= 0, name, f"must be >= 0, got {value!r}")
+        for name, value in self.values_of("delay"):
+            require(value >= 0, name, f"must be >= 0, got {value!r}")
+        for name, value in self.values_of("rate_limit"):
+            if value is not None:
+                require(value > 0, name, f"must be > 0 (or left out for none), got {value!r}")
 
     @property
     def ideal(self) -> bool:
-        return self.time_constant == 0 and self.rate_limit is None and self.delay == 0
+        """No lag, rate limit or dead time at any corner."""
+        return all(
+            a.time_constant == 0 and a.rate_limit is None and a.delay == 0 for a in (self.at_axle(x) for x in AXLES)
+        )
 
 
 @dataclass(frozen=True)
@@ -289,21 +361,37 @@ class TireConfig:
 
 
 @dataclass(frozen=True)
-class SuspensionConfig:
+class SuspensionConfig(_AxleOverrides):
     """``[suspension]``: bump stops at |z_s - z_u| = travel_limit from static equilibrium (a MuJoCo tendon limit), at
-    every corner of a half or full car."""
+    every corner of a half or full car, unless an axle's ``<key>_front`` / ``<key>_rear`` says otherwise
+    (:class:`_AxleOverrides`: stops at the front axle alone are ``travel_limit_front`` alone)."""
 
     travel_limit: float | None = None  # m; none = unlimited travel
     bump_stiffness: float = 200000.0  # N/m, about 10 K_a: a stiff rubber jounce/rebound stop
     bump_damping: float = 1000.0  # N s/m
+    # the half and full car's axles; none = the value above
+    travel_limit_front: float | None = None  # m
+    travel_limit_rear: float | None = None  # m
+    bump_stiffness_front: float | None = None  # N/m
+    bump_stiffness_rear: float | None = None  # N/m
+    bump_damping_front: float | None = None  # N s/m
+    bump_damping_rear: float | None = None  # N s/m
+
+    AXLE_KEYS = ("travel_limit", "bump_stiffness", "bump_damping")
 
     def validate(self) -> None:
-        if self.travel_limit is not None:
-            require(
-                self.travel_limit > 0, "travel_limit", f"must be > 0 (or left out for none), got {self.travel_limit!r}"
-            )
-        require(self.bump_stiffness > 0, "bump_stiffness", f"must be > 0, got {self.bump_stiffness!r}")
-        require(self.bump_damping >= 0, "bump_damping", f"must be >= 0, got {self.bump_damping!r}")
+        for name, value in self.values_of("travel_limit"):
+            if value is not None:
+                require(value > 0, name, f"must be > 0 (or left out for none), got {value!r}")
+        for name, value in self.values_of("bump_stiffness"):
+            require(value > 0, name, f"must be > 0, got {value!r}")
+        for name, value in self.values_of("bump_damping"):
+            require(value >= 0, name, f"must be >= 0, got {value!r}")
+
+    @property
+    def limited(self) -> bool:
+        """Bump stops at some corner."""
+        return any(self.at_axle(a).travel_limit is not None for a in AXLES)
 
 
 @dataclass(frozen=True)
@@ -354,7 +442,7 @@ class VehicleConfig:
 
     def corner_value(self, key: str, corner: str) -> float:
         """The configured ``key`` (``"K_a"``, ``"m_us"``, ...) of ``corner``'s axle: ``<key>_front`` for f, fl, fr."""
-        return getattr(self, f"{key}_{'front' if corner.startswith('f') else 'rear'}")
+        return getattr(self, f"{key}_{axle_of(corner)}")
 
     def validate(self) -> None:
         require_positive(self, "m_s", "I_xx", "I_yy", "a", "b", "track_front", "track_rear", "m_us_front", "m_us_rear")
@@ -541,13 +629,13 @@ class ExperimentConfig:
         times = [f.time for f in self.faults]
         require(times == sorted(times), "faults", f"must be in time order, got times {times}")
         dt = self.sim.dt
-        tau = self.actuator.time_constant
         # RK4 on d(act)/dt = -act / tau is stable for dt / tau < 2.78; keep well inside, where it is also accurate.
-        require(
-            tau == 0 or tau >= dt,
-            "actuator.time_constant",
-            f"must be 0 or >= sim.dt = {dt!r} (RK4 on the lag), got {tau!r}",
-        )
+        for name, tau in self.actuator.values_of("time_constant"):
+            require(
+                tau == 0 or tau >= dt,
+                f"actuator.{name}",
+                f"must be 0 or >= sim.dt = {dt!r} (RK4 on the lag), got {tau!r}",
+            )
         sp = self.sensors.sample_period
         ratio = sp / dt
         require(
@@ -556,11 +644,12 @@ class ExperimentConfig:
             "sensors.sample_period",
             f"must be 0 or an integer multiple of sim.dt = {dt!r}, got {sp!r}",
         )
-        require(
-            self.actuator.delay <= self.sim.duration,
-            "actuator.delay",
-            f"must be at most sim.duration = {self.sim.duration!r}, got {self.actuator.delay!r}",
-        )
+        for name, delay in self.actuator.values_of("delay"):
+            require(
+                delay <= self.sim.duration,
+                f"actuator.{name}",
+                f"must be at most sim.duration = {self.sim.duration!r}, got {delay!r}",
+            )
         require(  # a longer one: the controller would see the t = 0 sample for the whole run
             self.sensors.delay <= self.sim.duration,
             "sensors.delay",
@@ -596,6 +685,13 @@ class ExperimentConfig:
                     ),
                 )
         if kind == "quarter_car":
+            for section in ("actuator", "suspension"):
+                for name in getattr(self, section).overrides():
+                    require(
+                        False,
+                        f"{section}.{name}",
+                        f"means nothing for the quarter car (one corner); use {name.rsplit('_', 1)[0]}",
+                    )
             for name in ("noise_std", "quantization"):
                 value = getattr(self.sensors, name)
                 require(len(value) == 4, f"sensors.{name}", f"must have 4 items, got {len(value)}")

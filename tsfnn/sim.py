@@ -439,7 +439,7 @@ def ideal_plant(config: ExperimentConfig) -> bool:
         config.actuator.ideal
         and not config.sensors.active
         and config.tire.model == "tendon"
-        and config.suspension.travel_limit is None
+        and not config.suspension.limited
     )
 
 
@@ -575,8 +575,13 @@ class _PythonChunks:
         self.badqacc = plant.data.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)]
         # the non-ideal plant (module docstring, 3', 3'', 4')
         act, sen = cfg.actuator, cfg.sensors
-        self.rate = act.rate_limit is not None
-        self.slew = act.rate_limit * dt if self.rate else 0.0  # N per physics step
+        if self.single:
+            self.rate = act.rate_limit is not None
+            self.slew = act.rate_limit * dt if self.rate else 0.0  # N per physics step
+        else:  # each actuator its axle's; inf where unlimited (v - s > inf never holds: ctrl = u exactly)
+            rates = [act.at_corner(c).rate_limit for c in plant.corner_names]
+            self.rate = any(r is not None for r in rates)
+            self.slew = [r * dt if r is not None else math.inf for r in rates]  # N per physics step
         self.slewed = 0.0 if self.single else [0.0] * n_act  # ctrl_{k-1} per actuator: the actuators start at rest
         if plant.contact_tire:
             logs.F_z = np.empty(n) if self.single else np.empty((n_act, n)).T  # per corner, column-major
@@ -612,6 +617,13 @@ class _PythonChunks:
                 for i, c in enumerate(plant.corner_names):
                     logs.extra[corner_column(BUMP_COLUMN, c)] = bump[:, i]
                 self.bump_rows = bump
+                # the corners with stops (an axle may have none: its force is 0) and their sensors
+                on = [i for i, a in enumerate(plant.bump_sensor_adr) if a >= 0]
+                if len(on) < n_act:
+                    bump[:] = 0.0
+                self.bump_on = on
+                self.bump_adr = [plant.bump_sensor_adr[i] for i in on]
+                self.travel_adr = [plant.travel_sensor_adr[i] for i in on]
 
     def _sample(self, j: int) -> None:
         """Take sample j at the current state (module docstring, 3')."""
@@ -677,7 +689,7 @@ class _PythonChunks:
             if single:
                 bump_log = logs.extra[BUMP_COLUMN]
             else:
-                bump_log, travel_adr = self.bump_rows, plant.travel_sensor_adr
+                bump_log, bump_on, bump_adr, travel_adr = self.bump_rows, self.bump_on, self.bump_adr, self.travel_adr
         if sensing:
             ps, seen, samples, meas = self.ps, self.seen, self.samples, self.meas
         divergence = None
@@ -745,10 +757,10 @@ class _PythonChunks:
                     du = u - slewed
                     slewed = slewed + slew if du > slew else (slewed - slew if du < -slew else u)
                     ctrl[0] = slewed
-                else:  # each actuator its own slew
+                else:  # each actuator its own slew, its own rate
                     slewed = [
-                        s + slew if v - s > slew else (s - slew if v - s < -slew else v)
-                        for s, v in zip(slewed, u.tolist())
+                        s + r if v - s > r else (s - r if v - s < -r else v)
+                        for s, v, r in zip(slewed, u.tolist(), slew)
                     ]
                     ctrl[act] = slewed
             step(model, data)
@@ -778,7 +790,7 @@ class _PythonChunks:
                         F_z_log[rows] = sensed[:, tire_adr]
                     if bumps:  # against each corner's L_a_c = z_s_c - z_u_c (its tendonpos sensor), as above
                         f = sensed[:, bump_adr]
-                        bump_log[rows] = np.where(sensed[:, travel_adr] > 0, -f, f)
+                        bump_log[rows, bump_on] = np.where(sensed[:, travel_adr] > 0, -f, f)
         # each control row's command held over its period: one slice per control row in a short block (an
         # environment's chunk of a control period or two), else each row of the periods at once
         if len(control_rows) <= 64:

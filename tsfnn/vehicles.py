@@ -43,7 +43,8 @@ acceleration to second order in the angles.
 
 The non-ideal plant (``[actuator]``, ``[sensors]``, ``[tire] model = "contact"`` or ``"rolling"`` (the contact tire on
 each wheel's locus, :mod:`tsfnn.rolling_tire`), ``[suspension]`` bump stops;
-``docs/fidelity.md``) is the quarter car's (:mod:`tsfnn.plant`) at every corner, edited into the MJCF with
+``docs/fidelity.md``) is the quarter car's (:mod:`tsfnn.plant`) at every corner, with its axle's values of
+``[actuator]`` and ``[suspension]`` (their ``<key>_front``, ``<key>_rear`` overrides), edited into the MJCF with
 :class:`mujoco.MjSpec` before compiling (``_Vehicle._compile_nonideal``); ``[mismatch]`` gives the truth's
 ``[vehicle]`` (:func:`make_plant`) while the controllers are designed on the nominal one (:func:`design_plant`).
 """
@@ -92,8 +93,9 @@ class _Vehicle(MujocoPlant):
             truth's: a ``[mismatch]`` is applied by the caller, :func:`make_plant`).
         sim: time step and integrator.
         model_path: the MJCF file (default ``models/<type>.xml``).
-        actuator, sensors, tire, suspension: the non-ideal plant, at every corner (module docstring); with every
-            one at its default the model is compiled from the file exactly as before.
+        actuator, sensors, tire, suspension: the non-ideal plant, at every corner (module docstring; the
+            actuator's and the bump stops' values of the corner's axle); with every one at its default the model
+            is compiled from the file exactly as before.
     """
 
     TYPE = ""
@@ -117,7 +119,9 @@ class _Vehicle(MujocoPlant):
         actuator, sensors = actuator or ActuatorConfig(), sensors or SensorConfig()
         tire, suspension = tire or TireConfig(), suspension or SuspensionConfig()
         self.contact_tire = tire.model in ("contact", "rolling")  # the rolling tire is the contact tire on its locus
-        self.bump_stops = suspension.travel_limit is not None
+        #: whether each corner has bump stops (its axle's travel_limit); ``bump_stops``: any corner
+        self.corner_stops = tuple(suspension.at_corner(c).travel_limit is not None for c in self.corner_names)
+        self.bump_stops = any(self.corner_stops)
         nonideal = not actuator.ideal or sensors.active or self.contact_tire or self.bump_stops
         corners = self.corner_names
         n_ch, n_c = len(self.chassis_names), len(corners)
@@ -230,12 +234,14 @@ class _Vehicle(MujocoPlant):
         self.wheel_radius_m = tire_radius_m(m, self.TYPE)
         #: sensordata addresses of the non-ideal plant's force sensors, one per corner (-1 where there are none):
         #: the applied actuator forces, the contact tires' normal forces, the bump stops' forces and the
-        #: suspension lengths L_a_c (which side of the stop a corner is on)
+        #: suspension lengths L_a_c (which side of the stop a corner is on); a corner without stops (its axle's
+        #: travel unlimited) has -1 in the bump stops' lists
         every_corner = lambda kind, on: [sensor(f"{kind}_{c}") for c in corners] if on else -1  # noqa: E731
         self.force_sensor_adr = every_corner("active_force_applied", nonideal)
         self.tire_sensor_adr = every_corner("tire_load", self.contact_tire)
-        self.bump_sensor_adr = every_corner("bump_stop_force", self.bump_stops)
-        self.travel_sensor_adr = every_corner("suspension_length", self.bump_stops)
+        stops = lambda kind: [sensor(f"{kind}_{c}") if on else -1 for c, on in zip(corners, self.corner_stops)]  # noqa: E731
+        self.bump_sensor_adr = stops("bump_stop_force") if self.bump_stops else -1
+        self.travel_sensor_adr = stops("suspension_length") if self.bump_stops else -1
         if self.contact_tire:
             self._wheel_geoms = ids(mujoco.mjtObj.mjOBJ_GEOM, [f"wheel_contact_{c}" for c in corners])
             # Effective mass of each tire contact, 1 / (J M^-1 J^T): the wheel against its (very heavy) road.
@@ -253,12 +259,13 @@ class _Vehicle(MujocoPlant):
         self, path: str, sim: SimConfig, actuator: ActuatorConfig, tire: TireConfig, suspension: SuspensionConfig
     ) -> mujoco.MjModel:
         """The MJCF edited for the non-ideal plant at every corner, compiled (the quarter car's edits of
-        :mod:`tsfnn.plant`, per corner): each motor's lag and dead time and an ``actuatorfrc`` sensor
-        ``active_force_applied_c``; with the contact tire a frictionless sphere ``wheel_contact_c`` on each wheel
-        against a box ``road_surface_c`` on its road (each pair its own contact bit, so that no wheel meets another
-        road) and a ``touch`` sensor ``tire_load_c``; with bump stops a range on each suspension tendon with the
-        direct solref of its effective mass 1 / (J_a_c M^-1 J_a_c^T), a ``tendonlimitfrc`` sensor
-        ``bump_stop_force_c`` and a ``tendonpos`` sensor ``suspension_length_c``."""
+        :mod:`tsfnn.plant`, per corner, with its axle's values): each motor's lag and dead time and an
+        ``actuatorfrc`` sensor ``active_force_applied_c``; with the contact tire a frictionless sphere
+        ``wheel_contact_c`` on each wheel against a box ``road_surface_c`` on its road (each pair its own contact
+        bit, so that no wheel meets another road) and a ``touch`` sensor ``tire_load_c``; with bump stops (at each
+        corner whose axle has a travel limit) a range on its suspension tendon with the direct solref of its
+        effective mass 1 / (J_a_c M^-1 J_a_c^T), a ``tendonlimitfrc`` sensor ``bump_stop_force_c`` and a
+        ``tendonpos`` sensor ``suspension_length_c``."""
         spec = mujoco.MjSpec.from_file(path)
         corners = self.corner_names
 
@@ -267,7 +274,7 @@ class _Vehicle(MujocoPlant):
             sen.name, sen.type, sen.objtype, sen.objname = name, kind, objtype, objname
 
         for c in corners:
-            edit_actuator(spec.actuator(f"active_force_{c}"), actuator, sim)
+            edit_actuator(spec.actuator(f"active_force_{c}"), actuator.at_corner(c), sim)
             add_sensor(
                 f"active_force_applied_{c}",
                 mujoco.mjtSensor.mjSENS_ACTUATORFRC,
@@ -301,12 +308,13 @@ class _Vehicle(MujocoPlant):
                 r.contype, r.conaffinity, r.condim, r.priority, r.group = 0, 1 << i, 1, 0, 3
                 r.friction = [0, 0, 0]
                 add_sensor(f"tire_load_{c}", mujoco.mjtSensor.mjSENS_TOUCH, mujoco.mjtObj.mjOBJ_SITE, f"tire_patch_{c}")
-            if suspension.travel_limit is not None:
+            stop = suspension.at_corner(c)  # its axle's
+            if stop.travel_limit is not None:
                 ten = spec.tendon(f"suspension_{c}")
                 ten.limited = mujoco.mjtLimited.mjLIMITED_TRUE
-                ten.range = [-suspension.travel_limit, suspension.travel_limit]  # L_a_c, 0 at equilibrium
+                ten.range = [-stop.travel_limit, stop.travel_limit]  # L_a_c, 0 at equilibrium
                 m_eff = 1.0 / float(np.sum(self.J_a[i] ** 2 / self.mass_diag))
-                ten.solref_limit = [-suspension.bump_stiffness / m_eff, -suspension.bump_damping / m_eff]
+                ten.solref_limit = [-stop.bump_stiffness / m_eff, -stop.bump_damping / m_eff]
                 ten.solimp_limit = [IMPEDANCE, IMPEDANCE, 0.001, 0.5, 2.0]
                 add_sensor(
                     f"bump_stop_force_{c}",
