@@ -43,8 +43,9 @@ Python loop:
     t_k - ``sensors.delay`` (the t = 0 sample before that), and ``u_prev`` is its own saturated command (what it
     knows; the force is not measured);
 3''. every physics step the saturated command is slewed toward by at most ``rate_limit`` dt (ctrl_k =
-    ctrl_{k-1} + clip(u_sat - ctrl_{k-1}, +-rate_limit dt), ctrl_{-1} = 0); MuJoCo then applies the dead time
-    (actuator ``delay``, zero-order hold) and the lag (``dyntype="filter"``);
+    ctrl_{k-1} + clip(u_sat - ctrl_{k-1}, +-rate_limit dt), ctrl_{-1} = 0; a vehicle's actuator at its axle's
+    rate, unslewed where its axle has none); MuJoCo then applies the dead time (actuator ``delay``, zero-order
+    hold) and the lag (``dyntype="filter"``);
 4'. after ``mj_step`` the force sensors hold their values at t_k: ``u`` is the applied force (``actuatorfrc``),
     ``F_z`` the contact force (``touch``) with the contact tire, ``F_bump`` the bump stop force (``tendonlimitfrc``,
     > 0 pushes the chassis up and the wheel down, like u).

@@ -193,7 +193,8 @@ class Plant(Protocol):
 
     The loop's addresses: ``road_adr`` (qpos, qvel: an index, or a slice of one per wheel), ``state_adr`` (x in
     qpos ++ qvel), ``acceleration_sel`` (sensordata: an index, or a list), ``force_sensor_adr``,
-    ``tire_sensor_adr``, ``bump_sensor_adr`` (-1 where the plant has none); ``contact_tire``, ``bump_stops``.
+    ``tire_sensor_adr``, ``bump_sensor_adr`` (-1 where the plant has none; a vehicle's are one per corner, and
+    -1 at a corner whose axle has no bump stops); ``contact_tire``, ``bump_stops``.
     """
 
     TYPE: str
