@@ -92,7 +92,7 @@ def test_a_table_value_is_copied_not_shared():
         (["faults.0.time=-1"], "faults.0.time", ">= 0"),
         (["faults.3.time=1"], "faults.3", "no list item"),
         (["controller.type=lqrr"], "controller.type", "did you mean 'lqr'"),
-        (["road.segments.1.length=0"], "road.segments.1.length", "must be > 0"),
+        (["road.segments.1.length=0"], "road.segments.1.length", "must be >= 1e-6 m"),
         (["roads.type=flat"], "roads", "did you mean 'road'"),
         (["sim.duration"], "sim.duration", "section.key=value"),
     ],
