@@ -3,6 +3,8 @@ measured (Welch) responses."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import scipy.linalg
@@ -171,3 +173,100 @@ def test_mpc_is_analysed_by_its_unconstrained_gain():
     lin = analysis.linear_controller(cfg, PLANT, 0.001)
     np.testing.assert_allclose(lin.D[0, :4], -mpc.design(cfg, PLANT, 0.001).K)
     assert lin.order == 0 and lin.D[0, 4] == 0.0
+
+
+# --------------------------------------------------------------------------------------------- per corner on a vehicle
+
+
+def _vehicle_config(kind: str, controller: str, **extra):
+    from tsfnn.config import experiment_from_mapping
+
+    n = {"half_car": 8, "full_car": 14}[kind]
+    return experiment_from_mapping(
+        {"vehicle": {"type": kind}, "controller": {"type": controller, **extra}, "sim": {"initial_state": [0.0] * n}}
+    )
+
+
+def _sampled_per_corner_hinf_loop(config) -> np.ndarray:
+    """The same loop built apart, in discrete time as the bench runs it: the vehicle's linear model by zero-order
+    hold at the control period T, each corner's discrete law (HinfController's Ad, Bd, Cd, Dd) reading sd_c and
+    ab_c = (dz_s_c(k) - dz_s_c(k-1)) / T (the previous rate a state of its own). State [x, dz_s_c(k-1)..., xk...]."""
+    from tsfnn.sim import Simulation
+
+    sim = Simulation(config)
+    car, T = sim.plant, config.sim.control_period
+    A, B, _ = car.linear_model()
+    nx, n, n_ch = A.shape[0], car.n_dof, len(car.chassis_names)
+    ctrls = sim.controller.controllers
+    nc = len(ctrls)
+    M = scipy.linalg.expm(np.block([[A, B], [np.zeros((nc, nx + nc))]]) * T)
+    Ad, Bd = M[:nx, :nx], M[:nx, nx:]
+    orders = [c.Ad.shape[0] for c in ctrls]
+    N = nx + nc + sum(orders)
+    Phi, U = np.zeros((N, N)), np.zeros((nc, N))
+    o = nx + nc
+    for c, law in enumerate(ctrls):
+        sd, v = np.zeros(nx), np.zeros(nx)
+        sd[:n_ch], sd[n_ch + c], v[n : n + n_ch] = car.corner_levers[c], -1.0, car.corner_levers[c]
+        Y = np.zeros((2, N))
+        Y[0, :nx], Y[1, :nx], Y[1, nx + c] = sd, v / T, -1.0 / T
+        X = np.zeros((orders[c], N))
+        X[:, o : o + orders[c]] = np.eye(orders[c])
+        U[c] = law.Cd[0] @ X + law.Dd[0] @ Y
+        Phi[o : o + orders[c]] = law.Ad @ X + law.Bd @ Y
+        Phi[nx + c, :nx] = v
+        o += orders[c]
+    Phi[:nx, :nx] = Ad
+    Phi[:nx] += Bd @ U
+    sim.close()
+    return Phi
+
+
+def test_the_per_corner_hinf_is_unstable_in_roll_on_the_full_car():
+    # Designed on each corner's quarter car it is stable there, and unstable on the full car: a real pole at
+    # +1.51 1/s that moves the roll. The sampled loop, built apart (zero-order hold, the discrete law, the
+    # finite-difference acceleration), has the same pole: log(lambda) / T within 1 %.
+    from tsfnn.analysis import per_corner_instability
+
+    config = _vehicle_config("full_car", "hinf")
+    pole, mode = per_corner_instability(config)
+    assert mode == "roll" and pole == pytest.approx(1.51, abs=0.01)
+    ev = np.linalg.eigvals(_sampled_per_corner_hinf_loop(config))
+    sampled = np.log(ev[np.argmax(np.abs(ev))].astype(complex)) / config.sim.control_period
+    assert abs(sampled.imag) < 1e-9 and sampled.real == pytest.approx(pole, rel=0.01)
+
+
+@pytest.mark.parametrize(
+    "kind,controller,extra",
+    [
+        ("half_car", "hinf", {}),  # no roll: stable
+        ("full_car", "hinf", {"design": "vehicle"}),  # designed on the whole vehicle: not a per-corner loop
+        ("full_car", "lqr", {}),
+        ("full_car", "skyhook", {}),
+        ("full_car", "backstepping", {}),  # not linear: not analysed
+    ],
+)
+def test_stable_or_not_per_corner_loops_have_no_instability(kind, controller, extra):
+    from tsfnn.analysis import per_corner_instability
+
+    assert per_corner_instability(_vehicle_config(kind, controller, **extra)) is None
+
+
+def test_tsfnn_run_warns_of_a_per_corner_design_unstable_on_the_car(tmp_path, capsys):
+    from tsfnn.cli import main
+
+    args = [
+        "run",
+        str(Path(__file__).resolve().parents[1] / "experiments" / "full_car.toml"),
+        "--out",
+        str(tmp_path / "run"),
+        "--no-record",
+        "--no-figures",
+    ]
+    args += ["--quiet", "--set", 'controller={type="hinf"}', "--set", "sim.duration=0.01"]
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert (
+        "controller.type = hinf, designed on each corner's quarter car, is unstable on the full_car's linear model: "
+        'a closed-loop pole at +1.51 1/s (roll); controller.design = "vehicle" designs it on the whole vehicle'
+    ) in err

@@ -59,6 +59,8 @@ __all__ = [
     "plant_state",
     "frequency_curves",
     "frequency_table",
+    "per_corner_closed_loop",
+    "per_corner_instability",
 ]
 
 #: Closed-loop outputs, with units: name -> unit of |output / z_r|.
@@ -168,6 +170,85 @@ def eigenvalues(plant, lin: LinearController, factors: dict[str, float] | None =
     """Closed-loop eigenvalues (1/s), sorted by real part, largest (least stable) first."""
     ev = np.linalg.eigvals(closed_loop(plant, lin, factors)[0])
     return ev[np.argsort(-ev.real)]
+
+
+def per_corner_closed_loop(car, lins) -> np.ndarray:
+    """The continuous closed loop (its state matrix) of one linear quarter-car controller per corner of a half or
+    full car, as :class:`tsfnn.controllers.base.PerCorner` runs them: corner c's ``lins[c]`` measures its corner,
+    m_c = [z_s_c, dz_s_c, z_u_c, dz_u_c, ddz_s_c] (the chassis point above the wheel, J_s; the wheel), and drives its
+    actuator, on ``car``'s linear model with the coefficients in force (:meth:`tsfnn.vehicles.FullCar.linear_model`).
+    The state is [x; xk_0; xk_1; ...].
+
+    ddz_s_c = J_s_c (A_v x + B_v u) is itself a measurement (A_v, B_v the acceleration rows): the algebraic loop
+    u = G x + H xk + Da (J_s A_v x + J_s B_v u), Da = diag(D_k[4]) per corner, is solved for u.
+    """
+    A, B, _ = car.linear_model()
+    n, n_c = car.n_dof, len(car.corner_names)
+    if len(lins) != n_c:
+        raise ValueError(f"one linear controller per corner: {n_c} corners, {len(lins)} controllers")
+    J_s, J_u = car.J_s, np.eye(n)[len(car.chassis_names) :]  # (n_c, n) each: the chassis point, the wheel
+    Av, Bv = A[n:], B[n:]  # accelerations ddq = Av x + Bv u
+    orders = [lin.order for lin in lins]
+    nk = sum(orders)
+    # m_c = Mx_c x + Ma_c ddz_s_c, ddz_s_c = J_s_c (Av x + Bv u)
+    G = np.zeros((n_c, 2 * n))  # u = G x + H xk + diag(Da) J_s (Av x + Bv u)
+    H = np.zeros((n_c, nk))
+    Da = np.array([lin.D[0, 4] for lin in lins])
+    Mx = []
+    o = 0
+    for c, lin in enumerate(lins):
+        m = np.zeros((4, 2 * n))
+        m[0, :n], m[1, n:], m[2, :n], m[3, n:] = J_s[c], J_s[c], J_u[c], J_u[c]
+        Mx.append(m)
+        G[c] = lin.D[0, :4] @ m
+        H[c, o : o + orders[c]] = lin.C[0]
+        o += orders[c]
+    loop = np.eye(n_c) - Da[:, None] * (J_s @ Bv)
+    Ku_x = np.linalg.solve(loop, G + Da[:, None] * (J_s @ Av))  # u = Ku_x x + Ku_k xk
+    Ku_k = np.linalg.solve(loop, H)
+    acc_x, acc_k = J_s @ (Av + Bv @ Ku_x), J_s @ Bv @ Ku_k  # ddz_s_c over x and xk
+    Acl = np.zeros((2 * n + nk, 2 * n + nk))
+    Acl[: 2 * n, : 2 * n] = A + B @ Ku_x
+    Acl[: 2 * n, 2 * n :] = B @ Ku_k
+    o = 2 * n
+    for c, lin in enumerate(lins):
+        rows = slice(o, o + orders[c])
+        Bk = lin.B  # (nk_c, 5): [m_c (4), ddz_s_c]
+        Acl[rows, : 2 * n] = Bk[:, :4] @ Mx[c] + np.outer(Bk[:, 4], acc_x[c])
+        Acl[rows, 2 * n :] = np.outer(Bk[:, 4], acc_k[c])
+        Acl[rows, rows] += lin.A
+        o += orders[c]
+    return Acl
+
+
+def _mode_name(car, vector: np.ndarray) -> str:
+    """What moves most in a closed-loop mode: heave, pitch, roll or a wheel (the plant's part of its eigenvector,
+    positions and rates together)."""
+    n = car.n_dof
+    part = np.abs(vector[:n]) + np.abs(vector[n : 2 * n])
+    name = car.state_names[int(np.argmax(part))]
+    return {"z": "heave", "theta": "pitch", "phi": "roll"}.get(name, f"wheel {name.removeprefix('z_u_')}")
+
+
+def per_corner_instability(config) -> tuple[float, str] | None:
+    """(the largest real part, 1/s, and the mode it moves) when the half or full car's controller, each corner's
+    quarter-car design (``controller.design = "corner"``, a type of :data:`LINEAR`), is unstable on the nominal
+    vehicle's linear model; None when it is stable, or not such a controller (a quarter car, a whole-vehicle design,
+    a nonlinear law). A law stable on every corner's quarter car may not be on the car: the body's roll and pitch
+    inertia at a corner are not the corner's share of the sprung mass each design assumes."""
+    from .vehicle_interface import vehicle_type
+    from .vehicles import design_plant
+
+    if vehicle_type(config) == "quarter_car" or getattr(config.controller, "design", "corner") != "corner":
+        return None
+    make = LINEAR.get(config.controller.TYPE)
+    if make is None:
+        return None
+    car = design_plant(config)
+    lins = [make(config.controller, p, config.sim.control_period) for p in car.corner_plants()]
+    w, v = np.linalg.eig(per_corner_closed_loop(car, lins))
+    i = int(np.argmax(w.real))
+    return (float(w[i].real), _mode_name(car, v[:, i])) if w[i].real > 0 else None
 
 
 def damping_ratios(ev: np.ndarray) -> np.ndarray:

@@ -223,6 +223,18 @@ def _run_experiment(args, config, out: Path) -> int:
     changed = changed_controller_source(args.experiment, config)
     if changed:
         print(f"tsfnn: warning: controller.type = {config.controller.TYPE}: {changed}", file=sys.stderr)
+    from .analysis import per_corner_instability
+
+    unstable = per_corner_instability(config)
+    if unstable:
+        pole, mode = unstable
+        whole = hasattr(config.controller, "design")  # the types that have a whole-vehicle design
+        print(
+            f"tsfnn: warning: controller.type = {config.controller.TYPE}, designed on each corner's quarter car, is "
+            f"unstable on the {config.vehicle.type}'s linear model: a closed-loop pole at {pole:+.3g} 1/s ({mode})"
+            + ('; controller.design = "vehicle" designs it on the whole vehicle' if whole else ""),
+            file=sys.stderr,
+        )
     from .interrupts import from_signal
     from .plant import quiet_mujoco_log
     from .progress import Progress
