@@ -270,3 +270,17 @@ def test_tsfnn_run_warns_of_a_per_corner_design_unstable_on_the_car(tmp_path, ca
         "controller.type = hinf, designed on each corner's quarter car, is unstable on the full_car's linear model: "
         'a closed-loop pole at +1.51 1/s (roll); controller.design = "vehicle" designs it on the whole vehicle'
     ) in err
+
+
+def test_a_vehicles_divergence_hint_names_the_unstable_per_corner_loop():
+    from tsfnn.diagnostics import vehicle_hint
+    from tsfnn.vehicles import make_plant
+
+    config = _vehicle_config("full_car", "hinf")
+    hint = vehicle_hint(make_plant(config), config, passive_at=lambda: None)  # the passive car stays inside
+    assert hint.endswith(
+        "so not the integrator; the controller, designed on each corner's quarter car, is unstable on the "
+        "full_car's linear model (a closed-loop pole at +1.51 1/s, roll)"
+    )
+    config = _vehicle_config("full_car", "lqr")
+    assert "check the controller's gains" in vehicle_hint(make_plant(config), config, passive_at=lambda: None)

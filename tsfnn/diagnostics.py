@@ -175,6 +175,15 @@ def vehicle_hint(plant, config, passive_at=None) -> str:
     plant_hint = _plant_hint(config, passive_at)
     if plant_hint is not None:
         return f"{where} is inside {integ}'s limit {limit:.3g}, so not the integrator; {plant_hint}"
+    from .analysis import per_corner_instability
+
+    unstable = per_corner_instability(config)
+    if unstable is not None:
+        return (
+            f"{where} is inside {integ}'s limit {limit:.3g}, so not the integrator; the controller, designed on each "
+            f"corner's quarter car, is unstable on the {plant.TYPE}'s linear model (a closed-loop pole at "
+            f"{unstable[0]:+.3g} 1/s, {unstable[1]})"
+        )
     return (
         f"{where} is inside {integ}'s limit {limit:.3g}, so not the integrator; check the controller's gains at "
         f"sim.control_period = {config.sim.control_period:g} s and sim.divergence_limit = "
