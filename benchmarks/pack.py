@@ -2,6 +2,7 @@
 
     python benchmarks/pack.py [--cases 1 4 16 64] [--steps 4000] [--repeats 3]
     python benchmarks/pack.py --loop [--controllers passive skyhook lqr tsfnn backstepping] [--cases 1 16 64]
+        [--set tire.model=contact ...]
 
 For each K: K paper quarter cars (models/quarter_car.xml, Table 1) packed by ``tsfnn.pack.pack_models``, stepped
 ``--steps`` times with each car's road joint written before each step (one numpy write for all K), against the same
@@ -11,7 +12,9 @@ number of steps of one car alone (its road written the same way) measured in the
 ``--loop``: the closed loop itself, K paper cases (``experiments/paper.toml``, ``--steps`` rows) of each controller
 in one ``tsfnn.pack.SimulationPack`` (the compiled loop with its case axis: road, state, controller, logs), against
 the bare loop of one car alone in the same round; prints us a row per case and the ratio (the model and the pack
-built before the clock starts).
+built before the clock starts). ``--set KEY=VALUE`` overrides the cases' experiment (a non-ideal plant:
+``tire.model=contact``, ``actuator.time_constant=0.01``); the bare loop is then the plant's own model (with its
+contacts and actuator states) stepped alone.
 """
 
 from __future__ import annotations
@@ -50,14 +53,14 @@ def _loop_table(args) -> None:
     from tsfnn.sim import Simulation
 
     z = 0.01 * np.sin(np.arange(args.steps) * 0.01)
-    car = QuarterCar(PlantConfig(), SimConfig())
-    one_q, one_v = np.array([car.qpos_adr["road"]]), np.array([car.dof_adr["road"]])
     duration = args.steps * SimConfig().dt
     rows = []
     for name in args.controllers:
         config = load_experiment(
-            ROOT / "experiments" / "paper.toml", [f"controller.type={name}", f"sim.duration={duration}"]
+            ROOT / "experiments" / "paper.toml", [f"controller.type={name}", f"sim.duration={duration}", *args.set]
         )
+        car = Simulation(config).plant if args.set else QuarterCar(PlantConfig(), SimConfig())
+        one_q, one_v = np.array([car.qpos_adr["road"]]), np.array([car.dof_adr["road"]])
         Simulation(config).run()  # imports, kernels loaded
         for k in args.cases:
             packed, alone = [], []
@@ -81,6 +84,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--loop", action="store_true", help="the closed loop of K cases in a SimulationPack")
     ap.add_argument("--controllers", nargs="+", default=["passive", "skyhook", "lqr", "tsfnn", "backstepping"])
+    ap.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE", help="--loop: override the experiment")
     args = ap.parse_args(argv)
     if args.loop:
         args.cases = args.cases or [1, 16, 64]

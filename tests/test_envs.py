@@ -112,12 +112,18 @@ def _compiled_loop_here():
 
 
 @pytest.mark.skipif(not _compiled_loop_here(), reason="no numba or no compiled loop here")
-def test_an_ideal_episode_runs_compiled_and_is_the_python_loops_bit_for_bit(monkeypatch):
+@pytest.mark.parametrize(
+    "more",
+    [{}, {"actuator.time_constant": 0.002, "actuator.delay": 0.001, "tire.model": "contact"}],
+    ids=["ideal", "lag, dead time and contact tire"],
+)
+def test_an_episode_runs_compiled_and_is_the_python_loops_bit_for_bit(monkeypatch, more):
     """A varying action with a tire fault inside a period (row 401): the compiled loop around the held action, and
-    its compiled reward terms, give the rows, observations, rewards and infos of the Python loop exactly."""
+    its compiled reward terms (the ideal plant's: F_z of eq. (2)), give the rows, observations, rewards and infos of
+    the Python loop exactly; the plant with MuJoCo's lag, dead time and contact tire too."""
     from tsfnn.numba_switch import NUMBA
 
-    overrides = {**SHORT, "faults": [{"time": 0.2005, "K_t_factor": 3.0, "C_t_factor": 2.0}]}
+    overrides = {**SHORT, **more, "faults": [{"time": 0.2005, "K_t_factor": 3.0, "C_t_factor": 2.0}]}
     actions = np.sin(np.arange(500) * 0.05).astype(np.float32)
     out = []
     for enabled in (True, False):
@@ -141,12 +147,11 @@ def test_an_ideal_episode_runs_compiled_and_is_the_python_loops_bit_for_bit(monk
     "more",
     [
         {"sensors.noise_std": [1e-4, 1e-3, 1e-4, 1e-3]},
-        {"actuator.time_constant": 0.002},
-        {"tire.model": "contact"},
+        {"actuator.rate_limit": 1e5},
     ],
-    ids=["sensors", "lagging actuator", "contact tire"],
+    ids=["sensors", "rate limit"],
 )
-def test_a_non_ideal_experiment_keeps_the_python_loop(more):
+def test_a_rate_limit_or_sensors_keep_the_python_loop(more):
     env = gymnasium.make("tsfnn/Suspension-v0", experiment=PAPER, overrides={**SHORT, **more})
     env.reset()
     env.step(np.array([0.5], np.float32))

@@ -189,9 +189,10 @@ def test_nan_command_stops_both_loops(monkeypatch, spy):
         },
         {"controller": {"type": "tsfnn", "membership": "triangular"}},
         {"controller": {"type": "tsfnn", "rules": "diagonal"}},
-        {"controller": {"type": "tsfnn"}, "actuator": {"time_constant": 0.005}},
+        {"controller": {"type": "tsfnn"}, "actuator": {"rate_limit": 1e5}},
+        {"controller": {"type": "tsfnn"}, "sensors": {"noise_std": [1e-4, 0.0, 0.0, 0.0]}},
     ],
-    ids=["reference", "triangular", "diagonal", "non-ideal-actuator"],
+    ids=["reference", "triangular", "diagonal", "rate-limit", "sensors"],
 )
 def test_other_paths_keep_the_python_loop(monkeypatch, spy, sections):
     cfg = _cfg(**sections)

@@ -223,9 +223,13 @@ def test_what_cannot_share_a_pack_is_refused_by_name():
     longer = load_experiment("experiments/paper.toml", ["sim.duration=1.5"])
     with pytest.raises(ValueError, match="case 1: its n_rows differs"):
         SimulationPack([Simulation(a), Simulation(longer)])
+    slewed = load_experiment("experiments/paper.toml", ["sim.duration=1.0", "actuator.rate_limit=1e5"])
+    assert pack_key(slewed) is None  # slewed in Python every physics step: alone
+    with pytest.raises(ValueError, match="case 1: its plant has a rate limit or \\[sensors\\]"):
+        SimulationPack([Simulation(a), Simulation(slewed)])
     lag = load_experiment("experiments/paper.toml", ["sim.duration=1.0", "actuator.time_constant=0.01"])
-    assert pack_key(lag) is None  # the non-ideal plant runs alone
-    with pytest.raises(ValueError, match="case 1: its plant is not the ideal one"):
+    assert pack_key(lag) is not None and pack_key(lag) != pack_key(a)  # a pack holds one structure
+    with pytest.raises(ValueError, match="case 1: its model's \\w+ differs"):
         SimulationPack([Simulation(a), Simulation(lag)])
     half = load_experiment("experiments/half_car.toml", ["sim.duration=1.0", "controller.type=tsfnn"])
     assert pack_key(half) != pack_key(a)
@@ -368,3 +372,126 @@ def test_on_ray_a_pack_whose_process_dies_runs_its_cases_alone_and_charges_only_
     assert rows["bad"]["status"] == "error" and rows["bad"]["error"].endswith("killed by SIGSEGV (signal 11))")
     assert _runs_of(tmp_path) == {"good1": 2, "good2": 2, "bad": 4}
     assert (result.total, result.done, result.failed) == (3, 3, 1)
+
+
+# --------------------------------------------------------------------------------------------- the non-ideal plant
+
+#: The non-ideal plant that the compiled loop runs (tsfnn.sim.compiled_plant): an actuator lag and dead time, the
+#: contact tire, bump stops close enough to be hit (their force columns nonzero).
+NONIDEAL = [
+    "actuator.time_constant=0.01",
+    "actuator.delay=0.003",
+    "tire.model=contact",
+    "suspension.travel_limit=0.004",
+]
+NONIDEAL_VARIANTS = {  # a fault at a different time per case, the rolling tire, one case diverging mid-run
+    "quarter_car": [
+        ["faults.0.time=0.3", "road.segments.0.start=0.2"],
+        ["faults.0.time=0.5", "plant.m_s=320", "tire.model=rolling", "road.segments.0.start=0.1"],
+        ["sim.initial_state=[0.0, 0.0, 0.0, 0.0]", "road.segments.0.start=0.3", "sim.divergence_limit=0.05"],
+        ["faults.0.time=0.45", "actuator.time_constant=0.02", "actuator.delay=0.0028"],  # its history as long
+    ],
+    "full_car": [  # lag and dead time alone (pack_key: a vehicle's contacts run alone)
+        ["faults.0.time=0.3", "road.segments.0.start=0.2"],
+        ["faults.0.time=0.5", "faults.0.corner=rl", "road.segments.0.start=0.1"],
+        [f"sim.initial_state=[{', '.join(['0.0'] * 14)}]", "road.segments.0.start=0.3", "sim.divergence_limit=0.05"],
+        ["faults.0.time=0.45", "vehicle.m_s=1500"],
+    ],
+}
+
+
+def _nonideal(vehicle: str, variants, nonideal=NONIDEAL):
+    path = "experiments/paper.toml" if vehicle == "quarter_car" else f"experiments/{vehicle}.toml"
+    return _cases(path, variants, ["sim.duration=0.7", "controller.type=skyhook"] + nonideal)
+
+
+@needs_numba
+@pytest.mark.parametrize("vehicle", ["quarter_car", "full_car"])
+def test_the_compiled_loop_runs_the_non_ideal_plant_as_the_python_loop_does(vehicle, monkeypatch):
+    from tsfnn import sim as sim_module
+
+    config = _nonideal(vehicle, NONIDEAL_VARIANTS[vehicle][:1])[0]
+    compiled = Simulation(config)
+    assert compiled.compiled
+    compiled.run()
+    monkeypatch.setattr(sim_module._CompiledChunks, "for_simulation", classmethod(lambda cls, sim: None))
+    python = simulate(config)  # the plain reference
+    traj = compiled.trajectory()
+    _same_run(python, traj, f"{vehicle}: compiled against Python")
+    bumps = [c for c in traj.columns if c.startswith("F_bump")]
+    assert bumps and max(np.abs(traj.columns[c]).max() for c in bumps) > 100.0  # the stops were hit (N)
+    u = [c for c in traj.columns if c.startswith("u") and not c.startswith("u_cmd")]
+    cmd = [c.replace("u", "u_cmd", 1) for c in u]
+    assert all(not np.array_equal(traj.columns[a], traj.columns[b]) for a, b in zip(u, cmd))  # the lagged force
+
+
+@needs_numba
+@pytest.mark.parametrize("vehicle", ["quarter_car", "full_car"])
+def test_every_case_of_a_non_ideal_pack_is_its_run_alone_bit_for_bit(vehicle):
+    configs = _nonideal(vehicle, NONIDEAL_VARIANTS[vehicle], NONIDEAL if vehicle == "quarter_car" else NONIDEAL[:2])
+    assert len({pack_key(c) for c in configs}) == 1  # the contact and the rolling tire: one structure
+    sims = [Simulation(c) for c in configs]
+    pack = SimulationPack(sims)
+    pack.run()
+    alone = [simulate(c) for c in configs]
+    assert [a.divergence is not None for a in alone] == [False, False, True, False]
+    assert 0.2 < alone[2].divergence.time_s < 0.7  # mid-run: the others went on beside a held case
+    for i, (a, s) in enumerate(zip(alone, sims)):
+        traj = s.trajectory()
+        assert vehicle != "quarter_car" or i == 2 or np.abs(traj.columns["F_bump"]).max() > 100.0  # hit (N)
+        _same_run(a, traj, f"{vehicle} case {i}")
+
+
+def test_a_pack_gives_each_case_its_own_contact_bits_up_to_32():
+    from tsfnn.config import ActuatorConfig
+    from tsfnn.pack import contact_bits
+
+    contact = [QuarterCar(PlantConfig(), tire=TireConfig(model="contact")) for _ in range(3)]
+    assert contact_bits(contact[0].model) == 1 and contact_bits(QuarterCar(PlantConfig()).model) == 0
+    pack = pack_models([c.spec() for c in contact], [c.model for c in contact])
+    for k in range(3):
+        for g in ("wheel_contact", "road_surface"):
+            geom = pack.model.geom(f"c{k}/{g}")
+            assert int(geom.contype[0]) == int(geom.conaffinity[0]) == 1 << k
+    with pytest.raises(ValueError, match="at most 32 such cases share a pack"):
+        pack_models(MODEL_PATH, [contact[0].model] * 33)
+    lag = QuarterCar(PlantConfig(), actuator=ActuatorConfig(time_constant=0.01))
+    pack_models(MODEL_PATH, [lag.model] * 40)  # no contacts: no limit (the file's actuator: only names are checked)
+
+
+def test_the_batch_splits_the_contact_tire_at_the_contact_bits():
+    from types import SimpleNamespace
+
+    from tsfnn.pack import pack_capacity
+
+    full = load_experiment("experiments/full_car.toml", ["sim.duration=0.2", "tire.model=contact"])
+    quarter = load_experiment("experiments/paper.toml", ["sim.duration=0.2", "tire.model=rolling"])
+    assert (pack_capacity(full), pack_capacity(quarter)) == (8, 32)
+    assert pack_capacity(load_experiment("experiments/paper.toml", ["sim.duration=0.2"])) is None
+    cases = [SimpleNamespace(config=quarter) for _ in range(40)]
+    assert [len(t) for t in packed_tasks(cases, 64)] == [32, 8]
+    assert pack_key(full) is None  # a vehicle's contact tire runs alone
+
+
+@needs_numba
+def test_a_non_ideal_batch_in_packs_gives_every_case_the_row_it_has_alone(tmp_path):
+    nonideal = (
+        '"actuator.time_constant" = 0.01\n"actuator.delay" = 0.003\n"tire.model" = "contact"\n'
+        '"suspension.travel_limit" = 0.004\n'
+    )
+    cases = [(f"c{i}", "none", nonideal + f'"controller.c_sky" = {1000.0 * i}\n"faults.0.time" = {0.1 + 0.05 * i}\n')
+             for i in range(3)]  # fmt: skip
+    cases.append(("rolling", "none", nonideal.replace('"contact"', '"rolling"')))
+    cases.append(("diverges", "none", nonideal + '"sim.divergence_limit" = 0.021\n'))
+    cases.append(("slewed", "none", nonideal + '"actuator.rate_limit" = 1e5\n'))  # the Python loop: alone
+    sweep = _packed_sweep(tmp_path, cases)
+    assert [len(t) for t in packed_tasks(sweep.cases, 4)] == [4, 1, 1]
+    packed, alone = tmp_path / "packed", tmp_path / "alone"
+    run_batch(sweep, packed, workers=1, pack=4, progress=False)
+    run_batch(sweep, alone, workers=1, pack=1, progress=False)
+    a, b = _rows_of(packed), _rows_of(alone)
+    assert a["diverges"]["status"] == "diverged" and a["rolling"]["status"] == "ok"
+    for name in a:
+        ra = {k: v for k, v in a[name].items() if k != "wall_s"}
+        rb = {k: v for k, v in b[name].items() if k != "wall_s"}
+        assert ra == rb, name

@@ -29,7 +29,8 @@ index pickles the kernel's type, and a later process without that kind's module 
 10 s: :func:`compiling` prints an honest line on stderr and measures it, so that it is not counted as simulation
 time.
 
-The loop (:func:`closed_loop`): rows of ``tsfnn.sim``'s ideal loop (the steps of its docstring) for the cases of one
+The loop (:func:`closed_loop`): rows of ``tsfnn.sim``'s loop (the steps of its docstring, on the ideal plant or one
+whose non-idealities MuJoCo carries: then 4', the force sensors' rows) for the cases of one
 MuJoCo model (a pack, ``tsfnn.pack``: each case at its own row, one ``mj_step`` for all; a run alone is the pack of
 one, given as tuples of one, a pack as typed lists) with
 MuJoCo's ``mj_step`` called from the C library the bindings loaded, and the kernel's step called directly: the same
@@ -252,15 +253,22 @@ DONE, STATE_LIMIT, NAN_COMMAND, BAD_QACC, RAISED, PAUSED = 0, 1, 2, 3, 4, 5
 #: road joints ir (qpos), irv (qvel), one per wheel; act the actuators (ctrl), one per input; acc the sensordata
 #: addresses of the accelerations logged. qpos0 is the model's reference position (the static equilibrium), where a
 #: stopped case of a pack is held; a held case's joints held_q (qpos: pos_i, then ir) and held_v (qvel: vel_i, then
-#: irv) are kept at hold_q and hold_v.
+#: irv) are kept at hold_q and hold_v, the solver's warm start of those dofs (qacc_warmstart) at hold_w, its actuator
+#: states held_a (actstate, data.act: a lag's filter) at hold_a. The
+#: non-ideal plant's force sensors (sensordata addresses, one per corner, empty where the plant has none): frc the
+#: applied forces (actuatorfrc: then logged as u instead of the held command), tire the contact tires' normal forces
+#: (touch), bump the bump stops' forces (tendonlimitfrc; -1 at a corner without) and travel the suspension lengths
+#: (tendonpos, their sign).
 MjView = namedtuple(
     "MjView",
     "model_address data_address qpos qvel ctrl sensordata qpos0 warning_number i_badqacc "
-    "pos_i pos_x vel_i vel_x ir irv act acc held_q held_v hold_q hold_v",
+    "pos_i pos_x vel_i vel_x ir irv act acc held_q held_v hold_q hold_v warmstart hold_w actstate held_a hold_a "
+    "frc tire bump travel",
 )
 #: A case's time base, road (n, n_wheels) and logs (rows of the trajectory: x_log (n, n_x), acc_log (n, n_acc),
-#: u_cmd_log and u_log (n, n_act), sig_log (n, n_sig)) and the loop's constants.
-Logs = namedtuple("Logs", "t z_r dz_r x_log acc_log u_cmd_log u_log sig_log every u_max lim")
+#: u_cmd_log and u_log (n, n_act), sig_log (n, n_sig), F_z_log and bump_log (n, n_corners) where the plant measures
+#: them, else a stand-in of the same type) and the loop's constants.
+Logs = namedtuple("Logs", "t z_r dz_r x_log acc_log u_cmd_log u_log sig_log F_z_log bump_log every u_max lim")
 
 _mj_step = numba.types.ExternalFunction("mj_step", numba.types.void(numba.types.uint64, numba.types.uint64))
 
@@ -273,6 +281,9 @@ def _hold(mj):
         mj.qpos[mj.held_q[j]] = mj.hold_q[j]
     for j in range(mj.held_v.size):
         mj.qvel[mj.held_v[j]] = mj.hold_v[j]
+        mj.warmstart[mj.held_v[j]] = mj.hold_w[j]
+    for j in range(mj.held_a.size):
+        mj.actstate[mj.held_a[j]] = mj.hold_a[j]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -282,14 +293,20 @@ def _save(mj):
         mj.hold_q[j] = mj.qpos[mj.held_q[j]]
     for j in range(mj.held_v.size):
         mj.hold_v[j] = mj.qvel[mj.held_v[j]]
+        mj.hold_w[j] = mj.warmstart[mj.held_v[j]]
+    for j in range(mj.held_a.size):
+        mj.hold_a[j] = mj.actstate[mj.held_a[j]]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _rest(mj):
-    """Hold a stopped case at the static equilibrium (qpos0), at rest: whatever state it stopped at."""
+    """Hold a stopped case at the static equilibrium (qpos0), at rest, its actuators' states at zero: whatever
+    state it stopped at (the other cases' trees are their own; a delay's history keeps its held ctrl: finite)."""
     for j in range(mj.held_q.size):
         mj.hold_q[j] = mj.qpos0[mj.held_q[j]]
     mj.hold_v[:] = 0.0
+    mj.hold_w[:] = 0.0
+    mj.hold_a[:] = 0.0
 
 
 @numba.njit(cache=True)
@@ -366,10 +383,12 @@ def _closed_loop(mjs, kerns, logss, n, rows, xs, states, stops):
                         ctrl[act[i]] = u[i]
                         u_prev[i] = u[i]
                     sig, sig_log, u_cmd_log, u_log = kerns[c].sig, logs.sig_log, logs.u_cmd_log, logs.u_log
+                    held = mj.frc.size == 0  # the force logged is the command held, else the sensor's, per row
                     for r in range(k, min(k + every, logs.t.size)):
                         for i in range(n_act):
                             u_cmd_log[r, i] = u_cmd[i]
-                            u_log[r, i] = u[i]
+                            if held:
+                                u_log[r, i] = u[i]
                         for j in range(sig.size):
                             sig_log[r, j] = sig[j]
             if stop != DONE:
@@ -393,9 +412,20 @@ def _closed_loop(mjs, kerns, logss, n, rows, xs, states, stops):
         _mj_step(mj0.model_address, mj0.data_address)
         for c in range(n_cases):
             if stops[c, 0] == DONE:
-                mj, acc_log, k = mjs[c], logss[c].acc_log, rows[c]
+                mj, logs, k = mjs[c], logss[c], rows[c]
+                sd = mj.sensordata  # evaluated at the step's start: the values at t_k
                 for j in range(mj.acc.size):
-                    acc_log[k, j] = mj.sensordata[mj.acc[j]]
+                    logs.acc_log[k, j] = sd[mj.acc[j]]
+                for j in range(mj.frc.size):  # the force applied at t_k
+                    logs.u_log[k, j] = sd[mj.frc[j]]
+                for j in range(mj.tire.size):
+                    logs.F_z_log[k, j] = sd[mj.tire[j]]
+                for j in range(mj.bump.size):
+                    # the limit's magnitude; a stretched suspension is pulled together (< 0), a compressed one
+                    # pushed apart (tsfnn.sim's rule); -1: a corner without stops (its 0 logged already)
+                    if mj.bump[j] >= 0:
+                        f = sd[mj.bump[j]]
+                        logs.bump_log[k, j] = -f if sd[mj.travel[j]] > 0 else f
                 rows[c] = k + 1
     for c in range(n_cases):
         if stops[c, 0] != DONE and n_cases > 1:  # after the last step too
@@ -481,10 +511,12 @@ def loop_unavailable() -> str:
     return _BINDING.reason
 
 
-def mj_view(model, data, state_adr, road_adr, acc, act) -> MjView:
+def mj_view(model, data, state_adr, road_adr, acc, act, forces=((), (), (), ())) -> MjView:
     """The :class:`MjView` of a MuJoCo model and data with a case's addresses (the vehicle interface of
     ``tsfnn.plant.QuarterCar``): ``state_adr`` into qpos ++ qvel, ``road_adr`` (qpos, qvel) an index, a slice or a
-    sequence each, ``acc`` a sensordata address or a sequence of them, ``act`` the actuator indices (one per input)."""
+    sequence each, ``acc`` a sensordata address or a sequence of them, ``act`` the actuator indices (one per input),
+    ``forces`` the sensordata addresses (frc, tire, bump, travel) of the non-ideal plant's force sensors logged
+    (:data:`MjView`; empty sequences where there are none)."""
     import mujoco
 
     sa = np.asarray(state_adr, dtype=np.int64)
@@ -493,6 +525,11 @@ def mj_view(model, data, state_adr, road_adr, acc, act) -> MjView:
     pos_i, vel_i = sa[pos_x], sa[vel_x] - model.nq
     ir, irv = joints(road_adr[0], model.nq), joints(road_adr[1], model.nv)
     held_q, held_v = np.concatenate([pos_i, ir]), np.concatenate([vel_i, irv])
+    act = np.atleast_1d(np.asarray(act, dtype=np.int64))
+    held_a = np.array(
+        [int(model.actuator_actadr[a]) + j for a in act for j in range(int(model.actuator_actnum[a]))], dtype=np.int64
+    )
+    adr = lambda a: np.asarray(a, dtype=np.int64).reshape(-1)  # noqa: E731
     return MjView(
         model._address,
         data._address,
@@ -509,12 +546,18 @@ def mj_view(model, data, state_adr, road_adr, acc, act) -> MjView:
         vel_x,
         ir,
         irv,
-        np.atleast_1d(np.asarray(act, dtype=np.int64)),
+        act,
         np.atleast_1d(np.asarray(acc, dtype=np.int64)),
         held_q,
         held_v,
         np.zeros(held_q.size),
         np.zeros(held_v.size),
+        data.qacc_warmstart,
+        np.zeros(held_v.size),
+        data.act,
+        held_a,
+        np.zeros(held_a.size),
+        *(adr(a) for a in forces),
     )
 
 

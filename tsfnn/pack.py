@@ -19,7 +19,9 @@ one ``mj_step`` of them all. A case that stops (a state past ``sim.divergence_li
 divergence: it is held at rest from then on and the others go on, their rows unchanged. MuJoCo's instability warning
 (it resets the whole model) stops the pack (:class:`tsfnn.sim.PackReset`): :func:`simulate_pack` then runs its cases
 again alone. The cases of a pack share what one step shares: the vehicle and its model file, the plant's structure
-(the ideal plant: the compiled loop runs it alone), the time step, integrator, control period and duration, and a
+(each case's child is its plant's edited file, ``plant.spec()``: an actuator lag, a dead time, a contact tire, bump
+stops each there in every case or in none, with their own contact bits per case; not a rate limit or ``[sensors]``,
+which the Python loop runs alone), the time step, integrator, control period and duration, and a
 controller whose compute is a compiled kernel of one kind (:func:`pack_key` says which cases may share a pack).
 """
 
@@ -103,11 +105,26 @@ def _names(model: mujoco.MjModel, obj, count: int) -> list[str]:
     return [mujoco.mj_id2name(model, obj, i) or "" for i in range(count)]
 
 
-def pack_models(model_path: str | Path, models: Sequence[mujoco.MjModel]) -> Pack:
-    """The pack of ``models``, each compiled from ``model_path`` (with any values written into it since).
+#: MuJoCo's contact bits (contype, conaffinity are 32-bit masks): case k's bits are its own model's shifted by k times
+#: the bits one case uses, so that no case's geom meets another case's.
+CONTACT_BITS = 32
 
-    Raises ValueError when the models do not share the file's structure (their named elements) or the options one
-    step shares (time step, integrator, gravity, solver settings).
+
+def contact_bits(model: mujoco.MjModel) -> int:
+    """How many contact bits (contype, conaffinity) ``model`` uses: 0 without contacts, 1 for the quarter car's
+    contact tire, one per corner for a vehicle's."""
+    return int(np.bitwise_or.reduce(np.concatenate([model.geom_contype, model.geom_conaffinity, [0]]))).bit_length()
+
+
+def pack_models(source: str | Path | Sequence[mujoco.MjSpec], models: Sequence[mujoco.MjModel]) -> Pack:
+    """The pack of ``models``, each compiled from ``source`` (with any values written into it since): a model file
+    (each case's child is that file), or one :class:`mujoco.MjSpec` per model, the spec it was compiled from (a
+    non-ideal plant's edited file: ``plant.spec()``). Case k's contact bits are its model's shifted by k times the
+    bits one case uses (:func:`contact_bits`).
+
+    Raises ValueError when the models do not share the file's structure (their named elements, flags and types) or
+    the options one step shares (time step, integrator, gravity, solver settings), or when their contacts need more
+    than :data:`CONTACT_BITS` bits in all.
     """
     if not models:
         raise ValueError("a pack needs at least one model")
@@ -122,8 +139,22 @@ def pack_models(model_path: str | Path, models: Sequence[mujoco.MjModel]) -> Pac
         for opt in _SHARED_OPTIONS:
             if not np.array_equal(getattr(m.opt, opt), getattr(first.opt, opt)):
                 raise ValueError(f"case {i}: opt.{opt} differs from case 0's; one step steps every case of a pack")
+    bits = contact_bits(first)
+    if bits * len(models) > CONTACT_BITS:
+        raise ValueError(
+            f"a pack of {len(models)} cases whose contacts use {bits} bits each needs {bits * len(models)} contact "
+            f"bits, more than MuJoCo's {CONTACT_BITS}: at most {CONTACT_BITS // bits} such cases share a pack"
+        )
     spec = mujoco.MjSpec()
-    children = [mujoco.MjSpec.from_file(str(model_path)) for _ in models]
+    if isinstance(source, (str, Path)):
+        children = [mujoco.MjSpec.from_file(str(source)) for _ in models]
+    else:
+        children = list(source)
+        if len(children) != len(models):
+            raise ValueError(f"{len(children)} specs for {len(models)} models: one each")
+    for k, child in enumerate(children):  # each case its own contact bits
+        for g in child.geoms:
+            g.contype, g.conaffinity = int(g.contype) << (k * bits), int(g.conaffinity) << (k * bits)
     for opt in ("timestep", "integrator", "gravity"):  # the file's, so that attaching it finds no conflict
         setattr(spec.option, opt, getattr(children[0].option, opt))
     for k, child in enumerate(children):
@@ -202,14 +233,40 @@ def case_addresses(pack: Pack, case: int, single: mujoco.MjModel):
 
 def pack_key(config) -> tuple | None:
     """What the cases of one pack share, read off an experiment's config (before anything is built): equal keys may
-    share a pack; None for a case that runs alone (a non-ideal plant: the compiled loop runs the ideal one)."""
-    from .sim import ideal_plant
+    share a pack; None for a case that runs alone (a plant the compiled loop does not run:
+    :func:`tsfnn.sim.compiled_plant`). The plant's structure is part of it: whether it has an actuator lag, a dead
+    time (and its history's length in steps), a contact tire (the contact and the rolling tire are one structure,
+    on other roads), bump stops."""
+    from .plant import history_samples
+    from .sim import compiled_plant
 
-    if not ideal_plant(config):
+    if not compiled_plant(config):
         return None
-    s, c = config.sim, config.controller
+    s, c, a = config.sim, config.controller, config.actuator
     vehicle = config.vehicle.type if config.vehicle is not None else "quarter_car"
-    return (vehicle, s.dt, s.integrator, s.control_every, s.n_steps, c.TYPE, getattr(c, "design", "corner"))
+    constraints = config.tire.model in ("contact", "rolling") or config.suspension.limited
+    if constraints and vehicle != "quarter_car":
+        # measured: a full car's contact tire and bump stops beside another case's (a rock 0.2 s earlier) differed
+        # from its run alone in the last bit (1e-18 m in z; PGS solves the pack's constraints together, and a
+        # vehicle's four contacts are coupled through its chassis): its cases run alone (compiled)
+        return None
+    from .config import CORNERS
+
+    corners = CORNERS.get(vehicle, ("",))  # each corner's actuator its axle's (the quarter car's: the section)
+    lags = tuple(a.at_corner(c).time_constant > 0 for c in corners)
+    delays = tuple(history_samples(a.at_corner(c), s) if a.at_corner(c).delay > 0 else 0 for c in corners)
+    structure = (lags, delays, config.tire.model in ("contact", "rolling"), constraints)
+    return (vehicle, s.dt, s.integrator, s.control_every, s.n_steps, c.TYPE, getattr(c, "design", "corner"), structure)
+
+
+def pack_capacity(config) -> int | None:
+    """The most cases of ``config``'s kind one pack holds: :data:`CONTACT_BITS` // the contact bits one case uses
+    with a contact or rolling tire (32 quarter cars, 16 half cars, 8 full cars; :func:`pack_key` packs a vehicle's
+    contact tire not at all today), else None (no limit)."""
+    if config.tire.model not in ("contact", "rolling"):
+        return None
+    vehicle = config.vehicle.type if config.vehicle is not None else "quarter_car"
+    return CONTACT_BITS // {"quarter_car": 1, "half_car": 2, "full_car": 4}[vehicle]
 
 
 class SimulationPack:
@@ -235,7 +292,7 @@ class SimulationPack:
             kern, call = self._kernel(i, s)
             kerns.append(kern)
             self.calls.append(call)
-        self.pack = pack = pack_models(s0.plant.model_path, [s.plant.model for s in sims])
+        self.pack = pack = pack_models([s.plant.spec() for s in sims], [s.plant.model for s in sims])
         self.data = mujoco.MjData(pack.model)
         self._maps = [case_addresses(pack, c, s.plant.model) for c, s in enumerate(sims)]
         from . import _numba
@@ -249,7 +306,11 @@ class SimulationPack:
             state = [qpos[a] if a < nq else pack.model.nq + dof[a - nq] for a in p.state_adr]
             road = (qpos[np.arange(nq)[p.road_adr[0]]], dof[np.arange(p.model.nv)[p.road_adr[1]]])
             acc, act = sensors[np.asarray(p.acceleration_sel)], actuators[: len(p.input_names)]
-            views.append(_numba.mj_view(pack.model, self.data, state, road, acc, act))
+            forces = [
+                np.where(np.asarray(a) >= 0, sensors[np.asarray(a, dtype=np.int64)], -1)  # -1: none at that corner
+                for a in sim_module._CompiledChunks.force_sensors(s)
+            ]
+            views.append(_numba.mj_view(pack.model, self.data, state, road, acc, act, forces))
         import numba
 
         kinds = {numba.typeof(k) for k in kerns}
@@ -277,23 +338,31 @@ class SimulationPack:
 
         kern = sim_module._CompiledChunks.kernel(s) if s.compiled else None
         call = None
-        if kern is None and s.ideal and NUMBA.enabled:  # a Python controller: called from the loop
+        if kern is None and s.compilable and NUMBA.enabled:  # a Python controller: called from the loop
             call = sim_module.PythonCall(s)
             kern = call.kernel
         if kern is None:
             self.close()
-            raise ValueError(f"case {i}: its plant is not the ideal one (or numba is off): it runs alone")
+            raise ValueError(
+                f"case {i}: its plant has a rate limit or [sensors] (or numba is off): it runs alone in the Python loop"
+            )
         return kern, call
 
     def _start(self, c: int, s, write: bool = False) -> None:
         """The state case ``c``'s run starts from (its plant's reset) into the pack, and with ``write`` its numbers
-        (the model's constants then computed again, on a data of their own: the cases' states stay)."""
-        qpos, dof, _, _ = self._maps[c]
+        (the model's constants then computed again, on a data of their own: the cases' states stay), its actuators'
+        states (a lag's filter) and the solver's warm start (a new episode in a case's place)."""
+        qpos, dof, _, actuators = self._maps[c]
+        p, d = s.plant.model, s.plant.data
         if write:
-            self.pack.write(c, s.plant.model)
+            self.pack.write(c, p)
             mujoco.mj_setConst(self.pack.model, mujoco.MjData(self.pack.model))
-        self.data.qpos[qpos] = s.plant.data.qpos
-        self.data.qvel[dof] = s.plant.data.qvel
+        self.data.qpos[qpos] = d.qpos
+        self.data.qvel[dof] = d.qvel
+        self.data.qacc_warmstart[dof] = d.qacc_warmstart
+        for i, j in enumerate(actuators):
+            a, b, n = int(p.actuator_actadr[i]), int(self.pack.model.actuator_actadr[j]), int(p.actuator_actnum[i])
+            self.data.act[b : b + n] = d.act[a : a + n]
 
     def replace(self, case: int, sim) -> None:
         """Put ``sim`` (built, not stepped) in case ``case``'s place: a vector environment's next episode. It must
@@ -422,7 +491,7 @@ def simulate_pack(configs: Sequence, progress: Callable[[float], None] | None = 
     Parameters
     ----------
     configs
-        Resolved experiments that can share a pack (equal :func:`pack_key`: the same vehicle, ideal plant, time
+        Resolved experiments that can share a pack (equal :func:`pack_key`: the same vehicle, plant structure, time
         step, integrator, control period, duration and controller type); when they cannot, each runs alone.
     progress
         Called with the fraction done (0..1) of the pack, as ``simulate``'s.

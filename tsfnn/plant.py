@@ -98,8 +98,13 @@ def edit_actuator(act, actuator: ActuatorConfig, sim: SimConfig) -> None:
         act.dynprm[0] = actuator.time_constant
     if actuator.delay > 0:
         act.delay = actuator.delay
-        act.nsample = int(math.ceil(actuator.delay / sim.dt - 1e-9)) + 2  # samples back to t - delay, and a spare
+        act.nsample = history_samples(actuator, sim)
         act.interp = 0  # zero-order hold: the command is piecewise constant anyway
+
+
+def history_samples(actuator: ActuatorConfig, sim: SimConfig) -> int:
+    """The dead time's history buffer (MuJoCo's actuator ``nsample``): the samples back to t - delay, and a spare."""
+    return int(math.ceil(actuator.delay / sim.dt - 1e-9)) + 2
 
 
 class QuarterCar(MujocoPlant):
@@ -154,10 +159,11 @@ class QuarterCar(MujocoPlant):
         self.suspension_config = suspension = suspension or SuspensionConfig()
         self.contact_tire = tire.model in ("contact", "rolling")  # the rolling tire is the contact tire on its locus
         self.bump_stops = suspension.travel_limit is not None
+        self._edits = (sim, actuator, tire, suspension)  # what spec() edits
         if actuator.time_constant == 0 and actuator.delay == 0 and not self.contact_tire and not self.bump_stops:
             self.model = mujoco.MjModel.from_xml_path(str(model_path))  # the ideal plant, exactly as the file says
         else:
-            self.model = self._compile_nonideal(model_path, plant, sim, actuator, tire, suspension)
+            self.model = self.spec().compile()
         self.data = mujoco.MjData(self.model)
         m = self.model
         name = lambda kind, n: mujoco.mj_name2id(m, kind, n)  # noqa: E731
@@ -183,8 +189,13 @@ class QuarterCar(MujocoPlant):
         if self.contact_tire or self.bump_stops:
             # The solver's stopping test is scaled by the mean inertia, which the 1e9 kg road makes ~3e8 kg: at the
             # default tolerance (1e-8) it stops with the wheel force ~1 N off (measured: the car sinks at 8e-8
-            # m/s^2 on a flat road). With tolerance 0 Newton runs until it stops improving (a single contact row
-            # is solved exactly in one step; measured: < 1 iteration per step on average, warm-started).
+            # m/s^2 on a flat road). With tolerance 0 the solver runs until it stops improving. PGS, not Newton:
+            # a single frictionless condim-1 contact row or a limit row is solved exactly by PGS, and a case in a
+            # pack (tsfnn.pack) is then its run alone bit for bit; with Newton each case is its own constraint
+            # island but its qacc differs from its run alone in the last bit (measured: 1e-17 m in z_u). PGS
+            # against Newton on the paper scenario with the contact tire: 5e-17 m in z_u, 5e-10 N in F_z, the same
+            # cost (0.98 against 1.04 s CPU).
+            m.opt.solver = mujoco.mjtSolver.mjSOL_PGS
             m.opt.tolerance = 0.0
 
         # Static preload of each spring (N): the weight it carries at equilibrium. Faults keep it.
@@ -208,6 +219,8 @@ class QuarterCar(MujocoPlant):
         self.force_sensor_adr = sensor("active_force_applied")
         self.tire_sensor_adr = sensor("tire_load")
         self.bump_sensor_adr = sensor("bump_stop_force") if self.bump_stops else -1
+        #: the suspension length L_a = z_s - z_u (tendonpos): which side of its stop the suspension is on
+        self.travel_sensor_adr = sensor("suspension_length") if self.bump_stops else -1
         #: sensordata address of the chassis accelerometer's z (proper acceleration, m/s^2: + g at rest)
         self.accelerometer_adr = sensor("chassis_acc") + 2
         # The loop's addresses (tsfnn.sim, the same for every vehicle): the road joint, x in qpos ++ qvel, the
@@ -219,17 +232,16 @@ class QuarterCar(MujocoPlant):
         self.wheel_radius_m = tire_radius_m(m, self.TYPE)
         self.reset()
 
-    @staticmethod
-    def _compile_nonideal(
-        model_path,
-        plant: PlantConfig,
-        sim: SimConfig,
-        actuator: ActuatorConfig,
-        tire: TireConfig,
-        suspension: SuspensionConfig,
-    ) -> mujoco.MjModel:
-        """The MJCF edited for the non-ideal sections, compiled (``na`` and the history buffer are fixed here)."""
-        spec = mujoco.MjSpec.from_file(str(model_path))
+    def spec(self) -> mujoco.MjSpec:
+        """The model file as this plant's model is compiled from it, uncompiled: edited for the non-ideal sections
+        (``na`` and the history buffer are fixed at compile time), the file itself for the ideal plant. The
+        configured numbers are written into the compiled model afterwards (as a pack copies them,
+        :mod:`tsfnn.pack`)."""
+        sim, actuator, tire, suspension = self._edits
+        spec = mujoco.MjSpec.from_file(self.model_path)
+        if actuator.time_constant == 0 and actuator.delay == 0 and not self.contact_tire and not self.bump_stops:
+            return spec
+        plant = self.config
         edit_actuator(spec.actuator("active_force"), actuator, sim)
         if tire.model in ("contact", "rolling"):
             for g in ("wheel_contact", "road_surface"):
@@ -247,7 +259,12 @@ class QuarterCar(MujocoPlant):
             sen.type = mujoco.mjtSensor.mjSENS_TENDONLIMITFRC
             sen.objtype = mujoco.mjtObj.mjOBJ_TENDON
             sen.objname = "suspension"
-        return spec.compile()
+            sen = spec.add_sensor()
+            sen.name = "suspension_length"
+            sen.type = mujoco.mjtSensor.mjSENS_TENDONPOS
+            sen.objtype = mujoco.mjtObj.mjOBJ_TENDON
+            sen.objname = "suspension"
+        return spec
 
     # ----------------------------------------------------------------------------------------- state
 

@@ -26,10 +26,12 @@ per-corner T-S FNN or hinf; tsfnn._numba's ``Corners``), the corners' states sum
 Events are handled outside the step loop: faults in ``run_chunk`` between inner chunks (a chunk ends at each fault
 row), progress between the chunks of ``run``. The inner loop (steps 2-4) has two implementations, chosen once per
 run: Python (:class:`_PythonChunks`), and, when the controller's ``compute`` is a compiled kernel (the T-S FNN's
-grid, ``hinf``'s linear law, the Gymnasium environment's held action: ``compiled_kernel()``) and the plant is ideal,
-the same loop compiled whole with MuJoCo's ``mj_step`` (:func:`tsfnn._numba.closed_loop`): the same steps in the same
-order on the same memory, bit for bit the Python rows (tests/test_fastloop.py); the T-S FNN's paper run about 1.5x
-the bare physics loop instead of 1.9x (benchmarks/closed_loop.py), hinf's about 1.0x instead of 1.85x.
+grid, ``hinf``'s linear law, the Gymnasium environment's held action: ``compiled_kernel()``) and the plant has no
+rate limit or ``[sensors]`` (:func:`compiled_plant`: the ideal plant, or MuJoCo's lag, dead time, contact tire and
+bump stops, their forces logged as 4' says), the same loop compiled whole with MuJoCo's ``mj_step``
+(:func:`tsfnn._numba.closed_loop`): the same steps in the same order on the same memory, bit for bit the Python
+rows (tests/test_fastloop.py); the T-S FNN's paper run about 1.5x the bare physics loop instead of 1.9x
+(benchmarks/closed_loop.py), hinf's about 1.0x instead of 1.85x.
 ``TSFNN_NUMBA=0`` turns numba off. The compiled loop has a case axis: it steps the cases of one MuJoCo model, each
 at its own row (a pack, :mod:`tsfnn.pack`; a run alone is the pack of one), and in a pack a Python controller is
 called from it (:class:`PythonCall`: the Python loop's control step, bit for bit).
@@ -232,8 +234,9 @@ class Simulation:
         self.divergence: Divergence | None = None
         self._coef_from = [(0, plant.coefficient_vector())]  # (first row, coefficients in force from there)
         self._logs = _Logs(n, len(self.signal_names), plant)
-        self.ideal = ideal = ideal_plant(config)  #: packs take it (tsfnn.pack)
-        self._impl = _CompiledChunks.for_simulation(self) if ideal else None
+        self.ideal = ideal = ideal_plant(config)
+        self.compilable = compiled_plant(config)  #: the compiled loop and packs take its plant (tsfnn.pack)
+        self._impl = _CompiledChunks.for_simulation(self) if self.compilable else None
         if self._impl is None:
             self._impl = _PythonChunks(self, ideal)
         self._wall_s = _time.perf_counter() - t0 - (_compile_time() - compile0)
@@ -399,8 +402,12 @@ class Simulation:
                 cols[corner_column(k, c)] = val
         for c, v in logs.extra.items():
             cols[c] = v[:m]
+        bumps = ()  # after the measured columns: the trajectory's column order (tsfnn.trajectory)
+        if logs.bump is not None:
+            bumps = tuple(corner_column(BUMP_COLUMN, c) for c in plant.corner_names)
+            cols.update(zip(bumps, _columns(logs.bump, m)))
         names, _ = vehicle_columns(plant.TYPE)
-        traj = self._assemble(cols, names + tuple(logs.extra), self._wall_s)
+        traj = self._assemble(cols, names + tuple(logs.extra) + bumps, self._wall_s)
         # the divergence's one-line hint, and a divergence MuJoCo's reset would hide
         diagnose(traj, self.config, plant, lambda: passive_passes_limit(self.config, traj.divergence.time_s))
         self.divergence = traj.divergence
@@ -442,6 +449,14 @@ def ideal_plant(config: ExperimentConfig) -> bool:
         and config.tire.model == "tendon"
         and not config.suspension.limited
     )
+
+
+def compiled_plant(config: ExperimentConfig) -> bool:
+    """Whether the compiled loop (and a pack, :mod:`tsfnn.pack`) runs the experiment's plant: the ideal one, or a
+    non-ideal one whose non-idealities MuJoCo itself carries (``[actuator]`` time_constant and delay, the contact
+    and rolling tire, bump stops; ``[mismatch]`` is numbers). Not ``[actuator] rate_limit`` (slewed in Python every
+    physics step) nor ``[sensors]`` (sampled, noisy and delayed in Python): those run in the Python loop."""
+    return all(v is None for _, v in config.actuator.values_of("rate_limit")) and not config.sensors.active
 
 
 def passive_passes_limit(config: ExperimentConfig, time_s: float, margin_s: float = 0.5) -> float | None:
@@ -535,8 +550,16 @@ class _Logs:
         self.u_cmd = np.empty((n_act, n)).T if n_act > 1 else np.empty(n)
         self.u = np.empty((n_act, n)).T if n_act > 1 else np.empty(n)
         self.sig = np.empty((n_sig, n)).T
-        self.F_z = None  # measured by the contact tire
-        self.extra: dict[str, np.ndarray] = {}  # columns of the non-ideal plant after COLUMNS
+        self.F_z = self.corners(n, n_act) if plant.contact_tire else None  # measured by the contact tire
+        self.bump = self.corners(n, n_act) if plant.bump_stops else None  # the bump stops' forces, measured
+        if self.bump is not None and not all(getattr(plant, "corner_stops", (True,))):
+            self.bump[:] = 0.0  # a corner without stops (its axle's travel unlimited): 0
+        self.extra: dict[str, np.ndarray] = {}  # columns of the non-ideal plant after COLUMNS (the bump forces after)
+
+    @staticmethod
+    def corners(n: int, n_corners: int) -> np.ndarray:
+        """A log of one value per corner: (n,) for the quarter car, else (n, n_corners) column-major."""
+        return np.empty(n) if n_corners == 1 else np.empty((n_corners, n)).T
 
 
 class _PythonChunks:
@@ -584,8 +607,6 @@ class _PythonChunks:
             self.rate = any(r is not None for r in rates)
             self.slew = [r * dt if r is not None else math.inf for r in rates]  # N per physics step
         self.slewed = 0.0 if self.single else [0.0] * n_act  # ctrl_{k-1} per actuator: the actuators start at rest
-        if plant.contact_tire:
-            logs.F_z = np.empty(n) if self.single else np.empty((n_act, n)).T  # per corner, column-major
         self.sensing = sen.active
         if self.sensing:
             n_x = len(plant.state_adr)
@@ -610,21 +631,12 @@ class _PythonChunks:
                 logs.extra[c] = meas[:, i]
             self.meas = meas
         self.bumps = plant.bump_stops
-        if self.bumps:  # after the measured columns: the trajectory's column order (tsfnn.trajectory)
-            if self.single:
-                logs.extra[BUMP_COLUMN] = np.empty(n)
-            else:
-                bump = np.empty((n_act, n)).T
-                for i, c in enumerate(plant.corner_names):
-                    logs.extra[corner_column(BUMP_COLUMN, c)] = bump[:, i]
-                self.bump_rows = bump
-                # the corners with stops (an axle may have none: its force is 0) and their sensors
-                on = [i for i, a in enumerate(plant.bump_sensor_adr) if a >= 0]
-                if len(on) < n_act:
-                    bump[:] = 0.0
-                self.bump_on = on
-                self.bump_adr = [plant.bump_sensor_adr[i] for i in on]
-                self.travel_adr = [plant.travel_sensor_adr[i] for i in on]
+        if self.bumps and not self.single:
+            # the corners with stops (an axle may have none: its force is 0, _Logs) and their sensors
+            on = [i for i, a in enumerate(plant.bump_sensor_adr) if a >= 0]
+            self.bump_on = on
+            self.bump_adr = [plant.bump_sensor_adr[i] for i in on]
+            self.travel_adr = [plant.travel_sensor_adr[i] for i in on]
 
     def _sample(self, j: int) -> None:
         """Take sample j at the current state (module docstring, 3')."""
@@ -684,13 +696,10 @@ class _PythonChunks:
         u_prev, u_cmd, u = self.u_prev, self.u_cmd, self.u
         ideal, rate, slew, slewed, sensing = self.ideal, self.rate, self.slew, self.slewed, self.sensing
         frc_adr, tire_adr, bump_adr = plant.force_sensor_adr, plant.tire_sensor_adr, plant.bump_sensor_adr
-        F_z_log, bumps = logs.F_z, self.bumps
+        F_z_log, bumps, bump_log, travel_adr = logs.F_z, self.bumps, logs.bump, plant.travel_sensor_adr
         contact = F_z_log is not None
-        if bumps:
-            if single:
-                bump_log = logs.extra[BUMP_COLUMN]
-            else:
-                bump_log, bump_on, bump_adr, travel_adr = self.bump_rows, self.bump_on, self.bump_adr, self.travel_adr
+        if bumps and not single:
+            bump_on, bump_adr, travel_adr = self.bump_on, self.bump_adr, self.travel_adr
         if sensing:
             ps, seen, samples, meas = self.ps, self.seen, self.samples, self.meas
         divergence = None
@@ -772,9 +781,9 @@ class _PythonChunks:
                 if contact:
                     F_z_log[k] = sensordata[tire_adr]
                 if bumps:
-                    # tendonlimitfrc is the limit's magnitude; a stretched suspension (L_a = z_s - z_u > 0) is
-                    # pulled together (the chassis down: < 0), a compressed one pushed apart
-                    bump_log[k] = -sensordata[bump_adr] if xs[0] > xs[2] else sensordata[bump_adr]
+                    # tendonlimitfrc is the limit's magnitude; a stretched suspension (L_a = z_s - z_u > 0, its
+                    # tendonpos sensor) is pulled together (the chassis down: < 0), a compressed one pushed apart
+                    bump_log[k] = -sensordata[bump_adr] if sensordata[travel_adr] > 0 else sensordata[bump_adr]
         else:
             k = k1
         if xs_log:  # the rows stepped: k0 .. k0 + len - 1
@@ -811,9 +820,11 @@ class _PythonChunks:
 
 
 class _CompiledChunks:
-    """Rows of the ideal loop in tsfnn._numba's compiled loop (the same steps on the same memory, bit for bit the
-    Python rows), offered when the controller's ``compute`` is a compiled kernel itself (its ``compiled_kernel()``
-    returns the kernel's arrays, of any kind that :func:`tsfnn._numba.control_step` knows).
+    """Rows of the loop in tsfnn._numba's compiled loop (the same steps on the same memory, bit for bit the Python
+    rows; the plant ideal, or non-ideal without a rate limit or ``[sensors]``: :func:`compiled_plant`, its forces
+    logged from the sensors the Python loop reads, 4'), offered when the controller's ``compute`` is a compiled
+    kernel itself (its ``compiled_kernel()`` returns the kernel's arrays, of any kind that
+    :func:`tsfnn._numba.control_step` knows).
 
     The loop steps the cases of one MuJoCo model (:mod:`tsfnn.pack`): ``sims``, ``kerns`` and ``views`` are each
     case's simulation (its logs the loop's), kernel and MuJoCo view, and ``calls`` the :class:`PythonCall` of a case
@@ -849,8 +860,23 @@ class _CompiledChunks:
         from . import _numba
 
         p = sim.plant
-        view = _numba.mj_view(p.model, p.data, p.state_adr, p.road_adr, p.acceleration_sel, range(len(p.input_names)))
+        acc, act = p.acceleration_sel, range(len(p.input_names))
+        view = _numba.mj_view(p.model, p.data, p.state_adr, p.road_adr, acc, act, cls.force_sensors(sim))
         return cls([sim], [kern], [view])
+
+    @staticmethod
+    def force_sensors(sim: Simulation) -> tuple[list[int], ...]:
+        """The sensordata addresses in ``sim``'s plant of the forces its loop logs (tsfnn._numba.MjView's frc, tire,
+        bump, travel; what the Python loop reads, 4'): the applied forces on a non-ideal plant, the contact tires'
+        loads, the bump stops' forces and the suspension lengths; empty lists where it has none."""
+        p = sim.plant
+        each = lambda adr, on: [int(a) for a in np.atleast_1d(adr)] if on else []  # noqa: E731
+        return (
+            each(p.force_sensor_adr, not sim.ideal),
+            each(p.tire_sensor_adr, p.contact_tire),
+            each(p.bump_sensor_adr, p.bump_stops),
+            each(p.travel_sensor_adr, p.bump_stops),
+        )
 
     def __init__(self, sims: list, kerns: list, views: list, calls: list | None = None, lists: bool = False):
         from numba.typed import List
@@ -886,6 +912,8 @@ class _CompiledChunks:
         from . import _numba
 
         rows = lambda a: a.reshape(len(a), -1)  # noqa: E731 (the quarter car's (n,) columns as (n, 1) views)
+        n_c = len(sim.plant.corner_names)
+        stand_in = lambda a: rows(a if a is not None else _Logs.corners(2, n_c))  # noqa: E731 (of the same type)
         return _numba.Logs(
             sim.t,
             rows(sim.z_r),
@@ -895,6 +923,8 @@ class _CompiledChunks:
             rows(sim._logs.u_cmd),
             rows(sim._logs.u),
             sim._logs.sig,
+            stand_in(sim._logs.F_z),
+            stand_in(sim._logs.bump),
             min(sim.every, sim.n_rows + 1),  # a control period past the run's end: row 0 alone (and int64 holds it)
             float(sim.plant.config.u_max),
             float(sim.config.sim.divergence_limit),

@@ -45,7 +45,7 @@ The non-ideal plant (``[actuator]``, ``[sensors]``, ``[tire] model = "contact"``
 each wheel's locus, :mod:`tsfnn.rolling_tire`), ``[suspension]`` bump stops;
 ``docs/fidelity.md``) is the quarter car's (:mod:`tsfnn.plant`) at every corner, with its axle's values of
 ``[actuator]`` and ``[suspension]`` (their ``<key>_front``, ``<key>_rear`` overrides), edited into the MJCF with
-:class:`mujoco.MjSpec` before compiling (``_Vehicle._compile_nonideal``); ``[mismatch]`` gives the truth's
+:class:`mujoco.MjSpec` before compiling (``_Vehicle.spec``); ``[mismatch]`` gives the truth's
 ``[vehicle]`` (:func:`make_plant`) while the controllers are designed on the nominal one (:func:`design_plant`).
 """
 
@@ -166,8 +166,9 @@ class _Vehicle(MujocoPlant):
         self.mass_diag = np.concatenate([[self.m_body], self.inertia, self.m_us])
 
         self.model_path = path = str(model_path or MODELS[self.TYPE])  #: the MJCF file the model was compiled from
+        self._edits = (nonideal, sim, actuator, tire, suspension)  # what spec() edits
         if nonideal:
-            self.model = m = self._compile_nonideal(path, sim, actuator, tire, suspension)
+            self.model = m = self.spec().compile()
         else:
             self.model = m = mujoco.MjModel.from_xml_path(path)  # the ideal plant, exactly as the file says
         self.data = mujoco.MjData(m)
@@ -247,7 +248,10 @@ class _Vehicle(MujocoPlant):
             # Effective mass of each tire contact, 1 / (J M^-1 J^T): the wheel against its (very heavy) road.
             self._contact_mass = 1.0 / (1.0 / self.m_us + 1.0 / _ROAD_MASS)
         if self.contact_tire or self.bump_stops:
-            m.opt.tolerance = 0.0  # as the quarter car's (tsfnn.plant): Newton until it stops improving
+            # as the quarter car's (tsfnn.plant): PGS (a case in a pack is then its run alone bit for bit) until it
+            # stops improving
+            m.opt.solver = mujoco.mjtSolver.mjSOL_PGS
+            m.opt.tolerance = 0.0
 
         self.coefficients = {c: {} for c in corners}
         for c in corners:
@@ -255,18 +259,21 @@ class _Vehicle(MujocoPlant):
             self.set_coefficients(c, **{k: float(self.nominal[k][i]) for k in COEFFICIENTS})
         self.reset()
 
-    def _compile_nonideal(
-        self, path: str, sim: SimConfig, actuator: ActuatorConfig, tire: TireConfig, suspension: SuspensionConfig
-    ) -> mujoco.MjModel:
-        """The MJCF edited for the non-ideal plant at every corner, compiled (the quarter car's edits of
-        :mod:`tsfnn.plant`, per corner, with its axle's values): each motor's lag and dead time and an
-        ``actuatorfrc`` sensor ``active_force_applied_c``; with the contact tire a frictionless sphere
-        ``wheel_contact_c`` on each wheel against a box ``road_surface_c`` on its road (each pair its own contact
-        bit, so that no wheel meets another road) and a ``touch`` sensor ``tire_load_c``; with bump stops (at each
-        corner whose axle has a travel limit) a range on its suspension tendon with the direct solref of its
-        effective mass 1 / (J_a_c M^-1 J_a_c^T), a ``tendonlimitfrc`` sensor ``bump_stop_force_c`` and a
-        ``tendonpos`` sensor ``suspension_length_c``."""
-        spec = mujoco.MjSpec.from_file(path)
+    def spec(self) -> mujoco.MjSpec:
+        """The model file as this plant's model is compiled from it, uncompiled: the file itself for the ideal
+        plant, else edited for the non-ideal plant at every corner (the quarter car's edits of :mod:`tsfnn.plant`,
+        per corner, with its axle's values): each motor's lag and dead time and an ``actuatorfrc`` sensor
+        ``active_force_applied_c``; with the contact tire a frictionless sphere ``wheel_contact_c`` on each wheel
+        against a box ``road_surface_c`` on its road (each pair its own contact bit, so that no wheel meets another
+        road) and a ``touch`` sensor ``tire_load_c``; with bump stops (at each corner whose axle has a travel
+        limit) a range on its suspension tendon with the direct solref of its effective mass
+        1 / (J_a_c M^-1 J_a_c^T), a ``tendonlimitfrc`` sensor ``bump_stop_force_c`` and a ``tendonpos`` sensor
+        ``suspension_length_c``. The configured numbers are written into the compiled model afterwards (as a pack
+        copies them, :mod:`tsfnn.pack`)."""
+        nonideal, sim, actuator, tire, suspension = self._edits
+        spec = mujoco.MjSpec.from_file(self.model_path)
+        if not nonideal:
+            return spec
         corners = self.corner_names
 
         def add_sensor(name, kind, objtype, objname):
@@ -328,7 +335,7 @@ class _Vehicle(MujocoPlant):
                     mujoco.mjtObj.mjOBJ_TENDON,
                     f"suspension_{c}",
                 )
-        return spec.compile()
+        return spec
 
     # ----------------------------------------------------------------------------------------- state
 

@@ -114,11 +114,11 @@ class _Worker:
 
 def packed_tasks(cases, pack: int, min_rows: int = 0) -> list[list]:
     """The tasks of ``cases``: packs of up to ``pack`` cases that can share one MuJoCo model
-    (:func:`tsfnn.pack.pack_key`: the same vehicle, ideal plant, time step, control period, duration and controller
-    type), in the order of their first case; a case that can share none is a task of its own, and so is every case
-    of a pack that would step fewer than ``min_rows`` case-rows in all (its set-up would cost more than it saves:
-    :data:`tsfnn.pack.PACK_MIN_ROWS`)."""
-    from ..pack import pack_key
+    (:func:`tsfnn.pack.pack_key`: the same vehicle, plant structure, time step, control period, duration and
+    controller type; with a contact tire at most :func:`tsfnn.pack.pack_capacity`), in the order of their first
+    case; a case that can share none is a task of its own, and so is every case of a pack that would step fewer
+    than ``min_rows`` case-rows in all (its set-up would cost more than it saves: :data:`tsfnn.pack.PACK_MIN_ROWS`)."""
+    from ..pack import pack_capacity, pack_key
 
     if pack <= 1:
         return [[c] for c in cases]
@@ -130,7 +130,8 @@ def packed_tasks(cases, pack: int, min_rows: int = 0) -> list[list]:
             tasks.append([c])
             continue
         task = open_.get(key)
-        if task is None or len(task) >= pack:
+        capacity = pack_capacity(c.config)  # the contact tire: MuJoCo's contact bits
+        if task is None or len(task) >= (pack if capacity is None else min(pack, capacity)):
             task = open_[key] = []
             tasks.append(task)
         task.append(c)

@@ -303,7 +303,7 @@ class _Episode:
         self._static, self._g = float(sim.plant.static_tire_loads_N[0]), sim.plant.gravity_mps2  # the car driven
         self._observe = sim.observation
         self._fast_terms = None
-        if sim.compiled:  # the ideal loop compiled: its logs' terms in one compiled call (tsfnn._numba.reward_terms)
+        if sim.compiled and F_z is None:  # compiled, F_z of eq. (2): the terms in one call (tsfnn._numba.reward_terms)
             from .. import _numba
 
             self._gs, self._out = np.array([self._g, self._static]), np.zeros(4)

@@ -56,6 +56,10 @@ class _Pack:
         from ..pack import SimulationPack
 
         sims = [e.sim for e in episodes]
+        if self.pack is None and any(s.plant.model.nhistory for s in sims):
+            # a dead time's history is kept at the pack's time, which a new episode's case (at its row 0) does not
+            # share: each alone
+            self.pack = False
         if self.pack is None:
             try:
                 self.pack = SimulationPack(sims)
