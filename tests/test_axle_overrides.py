@@ -115,10 +115,15 @@ def test_an_axle_is_unlimited_only_where_neither_the_section_nor_its_override_li
 )
 def test_an_override_alone_makes_the_plant_non_ideal(section, key, value):
     from tsfnn.pack import pack_key
+    from tsfnn.sim import compiled_plant
 
-    cfg = experiment("full_car", **{section: {key: value}})
-    assert not ideal_plant(cfg) and pack_key(cfg) is None  # the Python loop, run alone: the compiled one is ideal
-    assert ideal_plant(experiment("full_car")) and pack_key(experiment("full_car")) is not None
+    cfg, ideal = experiment("full_car", **{section: {key: value}}), experiment("full_car")
+    assert not ideal_plant(cfg) and ideal_plant(ideal) and pack_key(ideal) is not None
+    assert compiled_plant(cfg) == (not key.startswith("rate_limit"))  # a rate limit at one axle: the Python loop
+    if key.startswith("rate_limit") or section == "suspension":  # alone (a vehicle's bump stops: tsfnn.pack)
+        assert pack_key(cfg) is None
+    else:  # MuJoCo's lag or dead time at one axle: packs of that structure
+        assert pack_key(cfg) is not None and pack_key(cfg) != pack_key(ideal)
 
 
 # ------------------------------------------------------------------------------------------ against theory
