@@ -218,6 +218,33 @@ def test_simulate_pack_runs_each_case_alone_after_mujoco_reset_the_pack(monkeypa
 
 
 @needs_numba
+@needs_numba
+def test_a_packs_lists_are_numbas_typed_lists_of_its_items():
+    from collections import namedtuple
+
+    import numba
+    from numba.typed import List
+
+    from tsfnn import _numba
+
+    configs = _cases("experiments/paper.toml", PAPER_VARIANTS[:3], ["sim.duration=0.1", "controller.type=lqr"])
+    pack = SimulationPack([Simulation(c) for c in configs])
+    outside = namedtuple("Outside", "a sig")  # a kind of no module of tsfnn's: its list is built per process
+    same = lambda a, b: type(a) is type(b) and all(np.array_equal(x, y, equal_nan=True) for x, y in zip(a, b))  # noqa: E731
+    for name in ("mjs", "kerns", "logs"):
+        items = list(getattr(pack._loop, name))
+        for built in (_numba.typed_list(items), _numba.typed_list([outside(np.ones(2), np.zeros(1))] * 2)):
+            reference = List(list(built))
+            assert numba.typeof(built) == numba.typeof(reference)
+            assert len(built) == len(reference)
+            for a, b in zip(built, reference):
+                assert same(a, b)
+    assert not _numba._own_item(outside(np.ones(2), np.zeros(1))) and _numba._own_item(pack._loop.kerns[0])
+    kern = pack._loop.kerns[2]
+    _numba.set_item(pack._loop.kerns, 0, kern)
+    assert same(pack._loop.kerns[0], kern)
+
+
 def test_what_cannot_share_a_pack_is_refused_by_name():
     a = load_experiment("experiments/paper.toml", ["sim.duration=1.0"])
     longer = load_experiment("experiments/paper.toml", ["sim.duration=1.5"])

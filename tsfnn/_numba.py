@@ -561,6 +561,56 @@ def mj_view(model, data, state_adr, road_adr, acc, act, forces=((), (), (), ()))
     )
 
 
+# --------------------------------------------------------------------------------------------- a pack's lists
+
+
+def _list_of(item):
+    items = numba.typed.List()
+    items.append(item)
+    return items
+
+
+def _append(items, item):
+    items.append(item)
+
+
+def _set_item(items, i, item):
+    items[i] = item
+
+
+#: The list's operations compiled here and cached on disk (for tsfnn's own item types), and the same compiled in
+#: each process (an outside kind's kernels: the cache's index would pickle their type, as the loop's would).
+_LIST_OPS = {
+    cached: tuple(numba.njit(cache=cached)(f) for f in (_list_of, _append, _set_item)) for cached in (True, False)
+}
+
+
+def _own_item(item) -> bool:
+    """Whether ``item`` is of a type of tsfnn's own (its list operations are cached on disk)."""
+    inner = item.kernels[0] if type(item) is Corners else item
+    kind = _KINDS.get(type(inner))
+    return kind.own if kind is not None else type(inner) in (MjView, Logs, PyCompute)
+
+
+def typed_list(items) -> numba.typed.List:
+    """``numba.typed.List(items)`` (one or more items of one type), built by compiled code cached on disk.
+
+    numba's own ``List`` compiles its operations for each item type in each process and never caches them (about
+    0.3 s per item type, 0.9 s for a pack's three lists in a process's first pack); these are compiled once per
+    install. The list is ``List(items)`` (tests/test_pack.py compares them); :func:`set_item` writes one item."""
+    items = list(items)
+    list_of, append, _ = _LIST_OPS[_own_item(items[0])]
+    out = list_of(items[0])
+    for item in items[1:]:
+        append(out, item)
+    return out
+
+
+def set_item(items: numba.typed.List, i: int, item) -> None:
+    """``items[i] = item`` on a list of :func:`typed_list`, by its cached compiled code."""
+    _LIST_OPS[_own_item(item)][2](items, i, item)
+
+
 @numba.njit(cache=True, nogil=True)
 def reward_terms(x_log, acc, u_log, z_r, dz_r, k0, k1, coef, gs, out):
     """The Gymnasium environment's reward terms over rows k0 .. k1 - 1 (k1 > k0) of the ideal loop's logs, as

@@ -383,8 +383,8 @@ class SimulationPack:
         self.sims[case] = sim
         self._start(case, sim, write=True)
         loop = self._loop
-        loop.kerns[case] = kern
-        loop.logs[case] = loop.logs_of(sim)
+        self.codes.set_item(loop.kerns, case, kern)
+        self.codes.set_item(loop.logs, case, loop.logs_of(sim))
         loop.states[case] = 0.0
         loop.x_reached[case] = sim.plant.state()  # where its run starts, as the loop reads it off the pack
         loop.stops[case] = 0

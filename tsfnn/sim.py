@@ -879,8 +879,6 @@ class _CompiledChunks:
         )
 
     def __init__(self, sims: list, kerns: list, views: list, calls: list | None = None, lists: bool = False):
-        from numba.typed import List
-
         from . import _numba
 
         self.sims, self.codes = sims, _numba
@@ -889,8 +887,8 @@ class _CompiledChunks:
         n_act, n_x = len(plant0.input_names), len(plant0.state_adr)
         logs = [self.logs_of(sim) for sim in sims]
         # one numba type for every case (tsfnn.pack checks): a run alone passes tuples of one, a pack typed lists
-        # (whose first use in a process costs about a second, a tuple's length is its type: one compile per K)
-        group = List if lists else tuple
+        # (a tuple's length is its type: one compile per K), built by compiled code cached on disk
+        group = _numba.typed_list if lists else tuple
         self.mjs, self.kerns, self.logs = group(views), group(kerns), group(logs)
         self.xs = np.empty((len(sims), n_x))
         # u_prev, u, u_cmd per actuator, carried between chunks, then the plant's x at the row reached, per case
