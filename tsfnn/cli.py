@@ -111,7 +111,7 @@ def _parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="K",
-        help="cases stepped in one MuJoCo model, at most (default: up to 16, in packs of at least 200,000 "
+        help="cases stepped in one MuJoCo model, at most (default: up to 16, in packs of at least 100,000 "
         "case-rows; 1: each case alone); every row is the same",
     )
     b.add_argument("--quiet", action="store_true", help="no progress output")

@@ -70,12 +70,13 @@ DEFAULT_PACK = 16
 and a 64-car pack gains less than twice more (``benchmarks/pack.py``), while a batch's cases fill fewer packs."""
 
 
-PACK_MIN_ROWS = 200_000
+PACK_MIN_ROWS = 100_000
 """The fewest case-rows a batch's pack steps by default (``tsfnn batch`` without ``--pack``): fewer, and its cases
-run alone. A pack's set-up in a worker process (its typed lists, compiled in each process: 0.9 s for the first,
-0.3 s for each kind more; the pack's model) is paid back at about 6 us a case-row (the closed-form laws in a pack
-of 16, 2.9 against 8.4 us a row alone: ``benchmarks/pack.py --loop``), so from about 200,000 case-rows: five 20 s
-paper cases. An explicit ``--pack K`` packs whatever the length."""
+run alone. A pack's set-up in a worker process is at most 0.1 s for a kind's first pack (its typed lists and the
+loop for them, from the disk cache; its model) and 0.25 s more for a process's first pack of a Python controller
+(numba compiles the loop's call into Python in each process); it is paid back at about 5 us a case-row (the
+passive car: 8.9 us a row alone, 3.5 in a pack of 8, 3.1 in one of 16: ``benchmarks/pack.py --loop``), so from
+about 100,000 case-rows: two and a half 20 s paper cases. An explicit ``--pack K`` packs whatever the length."""
 
 
 def prefix(k: int) -> str:

@@ -327,9 +327,9 @@ first such case take the same wall time as the forkserver importing it once, whi
 def _warm_up() -> None:
     """Once per worker process (or once in the forkserver, whose forked workers inherit it): 10 ms runs of the
     passive car and of the T-S FNN through simulate and compute_metrics, so that imports done on first use and the
-    numba kernels' load from their cache (about 0.4 s) are not paid by each worker's first case. Not a pack: the
-    typed lists of a pack's loop (compiled in each process, never cached: 0.9 s for the first, 0.3 s for each kind
-    more) are paid by the worker that runs one, so that a batch of cases alone does not pay them."""
+    numba kernels' load from their cache (about 0.4 s) are not paid by each worker's first case. Not a pack: its
+    set-up (up to 0.1 s a kind, 0.25 s more for a Python controller's: :data:`tsfnn.pack.PACK_MIN_ROWS`) is paid
+    by the worker that runs one, so that a batch of cases alone does not pay it."""
     global _WARM
     if _WARM:
         return
