@@ -120,9 +120,9 @@ def test_an_override_alone_makes_the_plant_non_ideal(section, key, value):
     cfg, ideal = experiment("full_car", **{section: {key: value}}), experiment("full_car")
     assert not ideal_plant(cfg) and ideal_plant(ideal) and pack_key(ideal) is not None
     assert compiled_plant(cfg) == (not key.startswith("rate_limit"))  # a rate limit at one axle: the Python loop
-    if key.startswith("rate_limit") or section == "suspension":  # alone (a vehicle's bump stops: tsfnn.pack)
+    if key.startswith("rate_limit"):  # alone
         assert pack_key(cfg) is None
-    else:  # MuJoCo's lag or dead time at one axle: packs of that structure
+    else:  # MuJoCo's lag, dead time or bump stops at one axle: packs of that structure
         assert pack_key(cfg) is not None and pack_key(cfg) != pack_key(ideal)
 
 

@@ -418,9 +418,9 @@ NONIDEAL_VARIANTS = {  # a fault at a different time per case, the rolling tire,
         ["sim.initial_state=[0.0, 0.0, 0.0, 0.0]", "road.segments.0.start=0.3", "sim.divergence_limit=0.05"],
         ["faults.0.time=0.45", "actuator.time_constant=0.02", "actuator.delay=0.0028"],  # its history as long
     ],
-    "full_car": [  # lag and dead time alone (pack_key: a vehicle's contacts run alone)
+    "full_car": [
         ["faults.0.time=0.3", "road.segments.0.start=0.2"],
-        ["faults.0.time=0.5", "faults.0.corner=rl", "road.segments.0.start=0.1"],
+        ["faults.0.time=0.5", "faults.0.corner=rl", "road.segments.0.start=0.1", "tire.model=rolling"],
         [f"sim.initial_state=[{', '.join(['0.0'] * 14)}]", "road.segments.0.start=0.3", "sim.divergence_limit=0.05"],
         ["faults.0.time=0.45", "vehicle.m_s=1500"],
     ],
@@ -455,7 +455,7 @@ def test_the_compiled_loop_runs_the_non_ideal_plant_as_the_python_loop_does(vehi
 @needs_numba
 @pytest.mark.parametrize("vehicle", ["quarter_car", "full_car"])
 def test_every_case_of_a_non_ideal_pack_is_its_run_alone_bit_for_bit(vehicle):
-    configs = _nonideal(vehicle, NONIDEAL_VARIANTS[vehicle], NONIDEAL if vehicle == "quarter_car" else NONIDEAL[:2])
+    configs = _nonideal(vehicle, NONIDEAL_VARIANTS[vehicle])
     assert len({pack_key(c) for c in configs}) == 1  # the contact and the rolling tire: one structure
     sims = [Simulation(c) for c in configs]
     pack = SimulationPack(sims)
@@ -465,7 +465,8 @@ def test_every_case_of_a_non_ideal_pack_is_its_run_alone_bit_for_bit(vehicle):
     assert 0.2 < alone[2].divergence.time_s < 0.7  # mid-run: the others went on beside a held case
     for i, (a, s) in enumerate(zip(alone, sims)):
         traj = s.trajectory()
-        assert vehicle != "quarter_car" or i == 2 or np.abs(traj.columns["F_bump"]).max() > 100.0  # hit (N)
+        bumps = [traj.columns[c] for c in traj.columns if c.startswith("F_bump")]
+        assert i == 2 or max(np.abs(b).max() for b in bumps) > 100.0  # the stops were hit (N)
         _same_run(a, traj, f"{vehicle} case {i}")
 
 
@@ -497,7 +498,7 @@ def test_the_batch_splits_the_contact_tire_at_the_contact_bits():
     assert pack_capacity(load_experiment("experiments/paper.toml", ["sim.duration=0.2"])) is None
     cases = [SimpleNamespace(config=quarter) for _ in range(40)]
     assert [len(t) for t in packed_tasks(cases, 64)] == [32, 8]
-    assert pack_key(full) is None  # a vehicle's contact tire runs alone
+    assert pack_key(full) is not None  # a vehicle's contact tire packs, 8 full cars at most
 
 
 @needs_numba

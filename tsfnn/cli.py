@@ -211,18 +211,12 @@ def _cmd_run(args) -> int:
         return _run_experiment(args, config, check_run_folder(out, args.overwrite))
 
 
-def _run_experiment(args, config, out: Path) -> int:
-    from .config import changed_controller_source, unreached_events
+def _warn_per_corner_instability(config) -> None:
+    """A half or full car's per-corner linear design unstable on the vehicle (tsfnn.analysis): a warning line."""
+    from .vehicle_interface import vehicle_type
 
-    missed = unreached_events(config)
-    if missed:
-        print(
-            f"tsfnn: warning: sim.duration = {config.sim.duration:g} s ends before {', '.join(missed)}: not simulated",
-            file=sys.stderr,
-        )
-    changed = changed_controller_source(args.experiment, config)
-    if changed:
-        print(f"tsfnn: warning: controller.type = {config.controller.TYPE}: {changed}", file=sys.stderr)
+    if vehicle_type(config) == "quarter_car":
+        return  # (tsfnn.analysis is not imported for it: scipy.signal stays out of a quarter car's run)
     from .analysis import per_corner_instability
 
     unstable = per_corner_instability(config)
@@ -235,6 +229,21 @@ def _run_experiment(args, config, out: Path) -> int:
             + ('; controller.design = "vehicle" designs it on the whole vehicle' if whole else ""),
             file=sys.stderr,
         )
+
+
+def _run_experiment(args, config, out: Path) -> int:
+    from .config import changed_controller_source, unreached_events
+
+    missed = unreached_events(config)
+    if missed:
+        print(
+            f"tsfnn: warning: sim.duration = {config.sim.duration:g} s ends before {', '.join(missed)}: not simulated",
+            file=sys.stderr,
+        )
+    changed = changed_controller_source(args.experiment, config)
+    if changed:
+        print(f"tsfnn: warning: controller.type = {config.controller.TYPE}: {changed}", file=sys.stderr)
+    _warn_per_corner_instability(config)
     from .interrupts import from_signal
     from .plant import quiet_mujoco_log
     from .progress import Progress

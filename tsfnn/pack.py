@@ -62,7 +62,7 @@ _KINDS = {
 #: pack is its position in its own model: a vehicle's wheelbase and track are copied with the rest).
 _LAYOUT: set[str] = set()
 #: The options every case of a pack must share (one mj_step steps them all).
-_SHARED_OPTIONS = ("timestep", "integrator", "gravity", "tolerance", "iterations", "solver")
+_SHARED_OPTIONS = ("timestep", "integrator", "gravity", "tolerance", "iterations", "solver", "jacobian")
 
 
 DEFAULT_PACK = 16
@@ -237,7 +237,7 @@ def pack_key(config) -> tuple | None:
     share a pack; None for a case that runs alone (a plant the compiled loop does not run:
     :func:`tsfnn.sim.compiled_plant`). The plant's structure is part of it: whether it has an actuator lag, a dead
     time (and its history's length in steps), a contact tire (the contact and the rolling tire are one structure,
-    on other roads), bump stops."""
+    on other roads), bump stops, each at each corner."""
     from .plant import history_samples
     from .sim import compiled_plant
 
@@ -245,25 +245,19 @@ def pack_key(config) -> tuple | None:
         return None
     s, c, a = config.sim, config.controller, config.actuator
     vehicle = config.vehicle.type if config.vehicle is not None else "quarter_car"
-    constraints = config.tire.model in ("contact", "rolling") or config.suspension.limited
-    if constraints and vehicle != "quarter_car":
-        # measured: a full car's contact tire and bump stops beside another case's (a rock 0.2 s earlier) differed
-        # from its run alone in the last bit (1e-18 m in z; PGS solves the pack's constraints together, and a
-        # vehicle's four contacts are coupled through its chassis): its cases run alone (compiled)
-        return None
     from .config import CORNERS
 
     corners = CORNERS.get(vehicle, ("",))  # each corner's actuator its axle's (the quarter car's: the section)
     lags = tuple(a.at_corner(c).time_constant > 0 for c in corners)
     delays = tuple(history_samples(a.at_corner(c), s) if a.at_corner(c).delay > 0 else 0 for c in corners)
-    structure = (lags, delays, config.tire.model in ("contact", "rolling"), constraints)
+    stops = tuple(config.suspension.at_corner(c).travel_limit is not None for c in corners)  # an axle may have none
+    structure = (lags, delays, config.tire.model in ("contact", "rolling"), stops)
     return (vehicle, s.dt, s.integrator, s.control_every, s.n_steps, c.TYPE, getattr(c, "design", "corner"), structure)
 
 
 def pack_capacity(config) -> int | None:
     """The most cases of ``config``'s kind one pack holds: :data:`CONTACT_BITS` // the contact bits one case uses
-    with a contact or rolling tire (32 quarter cars, 16 half cars, 8 full cars; :func:`pack_key` packs a vehicle's
-    contact tire not at all today), else None (no limit)."""
+    with a contact or rolling tire (32 quarter cars, 16 half cars, 8 full cars), else None (no limit)."""
     if config.tire.model not in ("contact", "rolling"):
         return None
     vehicle = config.vehicle.type if config.vehicle is not None else "quarter_car"

@@ -194,9 +194,13 @@ class QuarterCar(MujocoPlant):
             # pack (tsfnn.pack) is then its run alone bit for bit; with Newton each case is its own constraint
             # island but its qacc differs from its run alone in the last bit (measured: 1e-17 m in z_u). PGS
             # against Newton on the paper scenario with the contact tire: 5e-17 m in z_u, 5e-10 N in F_z, the same
-            # cost (0.98 against 1.04 s CPU).
+            # cost (0.98 against 1.04 s CPU). The Jacobian sparse: a dense product sums a constraint row's terms in
+            # an order that its dofs' place in the model sets (a case in a pack has other places); a sparse one sums
+            # its nonzeros alone, in their order, the same in a pack (measured: a full car's contacts and stops in
+            # a pack of 4 differed by up to 5e-10 m dense, none sparse; MuJoCo's "auto" is dense below 60 dofs).
             m.opt.solver = mujoco.mjtSolver.mjSOL_PGS
             m.opt.tolerance = 0.0
+            m.opt.jacobian = mujoco.mjtJacobian.mjJAC_SPARSE
 
         # Static preload of each spring (N): the weight it carries at equilibrium. Faults keep it.
         self.gravity_mps2 = plant.g

@@ -248,10 +248,11 @@ class _Vehicle(MujocoPlant):
             # Effective mass of each tire contact, 1 / (J M^-1 J^T): the wheel against its (very heavy) road.
             self._contact_mass = 1.0 / (1.0 / self.m_us + 1.0 / _ROAD_MASS)
         if self.contact_tire or self.bump_stops:
-            # as the quarter car's (tsfnn.plant): PGS (a case in a pack is then its run alone bit for bit) until it
-            # stops improving
+            # as the quarter car's (tsfnn.plant): PGS until it stops improving, the Jacobian sparse (a case in a
+            # pack is then its run alone bit for bit)
             m.opt.solver = mujoco.mjtSolver.mjSOL_PGS
             m.opt.tolerance = 0.0
+            m.opt.jacobian = mujoco.mjtJacobian.mjJAC_SPARSE
 
         self.coefficients = {c: {} for c in corners}
         for c in corners:
