@@ -163,6 +163,21 @@ def test_a_radius_is_the_rolling_tires_alone(tmp_path):
     assert to_mapping(_experiment(tmp_path, 'model = "rolling"').tire) == {"model": "rolling", "radius": 0.3}
 
 
+def test_a_segment_at_another_speed_than_the_quarter_cars_road_is_refused_with_the_rolling_tire():
+    # The locus is taken at road.speed: a rock passing at 20 m/s read at 10 m/s is met 6 ms early (twice the wheel).
+    from tsfnn.config import experiment_from_mapping
+
+    rock = {**ROCK_AND_POTHOLE[0], "speed": 20.0}
+    road = {"type": "sequence", "speed": 10.0, "segments": [rock]}
+    with pytest.raises(
+        ConfigError, match=r"road\.segments\.0\.speed: must be road\.speed = 10\.0 m/s with the rolling"
+    ):
+        experiment_from_mapping({"road": road, "tire": {"model": "rolling"}})
+    assert experiment_from_mapping({"road": road, "tire": {"model": "contact"}}).road.segments[0].speed == 20.0
+    same = {"type": "sequence", "speed": 20.0, "segments": [rock, ROCK_AND_POTHOLE[1]]}  # the pothole inherits 20
+    assert experiment_from_mapping({"road": same, "tire": {"model": "rolling"}}).tire.model == "rolling"
+
+
 # --------------------------------------------------------------------------------------------- the half and full car
 
 

@@ -657,7 +657,7 @@ class ExperimentConfig:
         )
 
     def _validate_vehicle(self) -> None:
-        """What the half and full car do not do (yet), refused by name; the state's length; the faults' corners."""
+        """What the half and full car do not do, refused by name; the state's length; the faults' corners."""
         kind = self.vehicle.type
         corners = CORNERS[kind]
         n_state = STATE_LENGTH[kind]
@@ -710,6 +710,13 @@ class ExperimentConfig:
                     "track" not in road.resolved_keys() or road.track != "right",
                     f"{prefix}.track",
                     'the quarter car drives on the left track only: "right" never reaches it',
+                )
+                # the rolling tire's locus takes the whole road at road.speed (tsfnn.sim builds RollingRoad so)
+                require(
+                    self.tire.model != "rolling" or road.type == "sequence" or road.speed == self.road.speed,
+                    f"{prefix}.speed",
+                    f"must be road.speed = {self.road.speed!r} m/s with the rolling tire (its locus is taken at one "
+                    f"speed), got {road.speed!r}",
                 )
             return
         require(self.plant == PlantConfig(), "plant", f"means nothing for the {kind}: its parameters are [vehicle]")
