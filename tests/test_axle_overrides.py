@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_vehicle_fidelity import FORCES, Forces  # a constant force of its own at each corner (N)
 
 from tsfnn.config import (
     CORNERS,
@@ -29,7 +30,6 @@ ROOT = Path(__file__).resolve().parents[1]
 DT = 0.0005  # s, the default sim.dt
 N_STATE = {"half_car": 8, "full_car": 14}
 KINDS = tuple(N_STATE)
-FORCES = {"half_car": [1000.0, -600.0], "full_car": [1000.0, -600.0, 2000.0, 250.0]}  # N, per corner
 
 
 def experiment(kind: str, **sections):
@@ -42,19 +42,6 @@ def experiment(kind: str, **sections):
     }
     data.update(sections)
     return experiment_from_mapping(data)
-
-
-class Forces:
-    """A whole-vehicle controller object: a constant force of its own at each corner (N)."""
-
-    def __init__(self, forces):
-        self.forces = np.asarray(forces, dtype=float)
-
-    def reset(self):
-        pass
-
-    def compute(self, t, x, u_prev):
-        return self.forces.copy()
 
 
 def front(c: str) -> bool:
