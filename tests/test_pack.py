@@ -470,7 +470,7 @@ def test_every_case_of_a_non_ideal_pack_is_its_run_alone_bit_for_bit(vehicle):
         _same_run(a, traj, f"{vehicle} case {i}")
 
 
-def test_a_pack_gives_each_case_its_own_contact_bits_up_to_32():
+def test_a_pack_gives_each_case_its_own_contact_bits_up_to_31():
     from tsfnn.config import ActuatorConfig
     from tsfnn.pack import contact_bits
 
@@ -481,8 +481,10 @@ def test_a_pack_gives_each_case_its_own_contact_bits_up_to_32():
         for g in ("wheel_contact", "road_surface"):
             geom = pack.model.geom(f"c{k}/{g}")
             assert int(geom.contype[0]) == int(geom.conaffinity[0]) == 1 << k
-    with pytest.raises(ValueError, match="at most 32 such cases share a pack"):
-        pack_models(MODEL_PATH, [contact[0].model] * 33)
+    with pytest.raises(ValueError, match="at most 31 such cases share a pack"):
+        pack_models(MODEL_PATH, [contact[0].model] * 32)
+    full = pack_models([contact[0].spec() for _ in range(31)], [contact[0].model] * 31)  # the last: 1 << 30
+    assert int(full.model.geom("c30/wheel_contact").contype[0]) == 1 << 30
     lag = QuarterCar(PlantConfig(), actuator=ActuatorConfig(time_constant=0.01))
     pack_models(MODEL_PATH, [lag.model] * 40)  # no contacts: no limit (the file's actuator: only names are checked)
 
@@ -494,10 +496,10 @@ def test_the_batch_splits_the_contact_tire_at_the_contact_bits():
 
     full = load_experiment("experiments/full_car.toml", ["sim.duration=0.2", "tire.model=contact"])
     quarter = load_experiment("experiments/paper.toml", ["sim.duration=0.2", "tire.model=rolling"])
-    assert (pack_capacity(full), pack_capacity(quarter)) == (8, 32)
+    assert (pack_capacity(full), pack_capacity(quarter)) == (7, 31)
     assert pack_capacity(load_experiment("experiments/paper.toml", ["sim.duration=0.2"])) is None
     cases = [SimpleNamespace(config=quarter) for _ in range(40)]
-    assert [len(t) for t in packed_tasks(cases, 64)] == [32, 8]
+    assert [len(t) for t in packed_tasks(cases, 64)] == [31, 9]
     assert pack_key(full) is not None  # a vehicle's contact tire packs, 8 full cars at most
 
 

@@ -106,9 +106,10 @@ def _names(model: mujoco.MjModel, obj, count: int) -> list[str]:
     return [mujoco.mj_id2name(model, obj, i) or "" for i in range(count)]
 
 
-#: MuJoCo's contact bits (contype, conaffinity are 32-bit masks): case k's bits are its own model's shifted by k times
-#: the bits one case uses, so that no case's geom meets another case's.
-CONTACT_BITS = 32
+#: The contact bits a pack may use (contype, conaffinity: MjSpec takes them as signed 32-bit ints, so bit 31, 1 << 31,
+#: does not fit): case k's bits are its own model's shifted by k times the bits one case uses, so that no case's geom
+#: meets another case's.
+CONTACT_BITS = 31
 
 
 def contact_bits(model: mujoco.MjModel) -> int:
@@ -257,7 +258,7 @@ def pack_key(config) -> tuple | None:
 
 def pack_capacity(config) -> int | None:
     """The most cases of ``config``'s kind one pack holds: :data:`CONTACT_BITS` // the contact bits one case uses
-    with a contact or rolling tire (32 quarter cars, 16 half cars, 8 full cars), else None (no limit)."""
+    with a contact or rolling tire (31 quarter cars, 15 half cars, 7 full cars), else None (no limit)."""
     if config.tire.model not in ("contact", "rolling"):
         return None
     vehicle = config.vehicle.type if config.vehicle is not None else "quarter_car"
