@@ -1105,7 +1105,7 @@ def _log_vehicle_frames(rec, config, corners, cols, t, frames, force_scale) -> N
         one = np.ones_like(zr)
         pad = zr
         if surfaces:  # the rolling tire: the pad on the road under the contact centre, the touching point marked
-            lag = (float(config.vehicle.a) + float(config.vehicle.b)) / speed if c.startswith("r") else 0.0
+            lag = config.vehicle.rear_lag_s if c.startswith("r") else 0.0
             track = surfaces[CORNER_TRACK[c]]
             pad = track(t[frames] - lag)
             xi, z_touch = _touch_points(lambda q, track=track, lag=lag: track(q - lag), t[frames], radius, speed)
@@ -1145,7 +1145,7 @@ def _log_track_profiles(rec, config, corners, cols, t, frames, tf, surfaces=None
     v = config.vehicle
     a, b = float(v.a), float(v.b)
     speed = _vehicle_speed(config)
-    lag = (a + b) / speed
+    lag = v.rear_lag_s
     pos = corner_positions(config)
     x = np.arange(-b - 1.5, a + 1.5 + 1e-9, 0.04)  # (m,)
     tq = t[frames][:, None] + (x[None, :] - a) / speed  # (frames, m)
