@@ -106,11 +106,8 @@ def test_an_override_alone_makes_the_plant_non_ideal(section, key, value):
 
     cfg, ideal = experiment("full_car", **{section: {key: value}}), experiment("full_car")
     assert not ideal_plant(cfg) and ideal_plant(ideal) and pack_key(ideal) is not None
-    assert compiled_plant(cfg) == (not key.startswith("rate_limit"))  # a rate limit at one axle: the Python loop
-    if key.startswith("rate_limit"):  # alone
-        assert pack_key(cfg) is None
-    else:  # MuJoCo's lag, dead time or bump stops at one axle: packs of that structure
-        assert pack_key(cfg) is not None and pack_key(cfg) != pack_key(ideal)
+    assert compiled_plant(cfg)  # MuJoCo's lag, dead time or bump stops, or the loop's slew, at one axle
+    assert pack_key(cfg) is not None and pack_key(cfg) != pack_key(ideal)  # packs of that structure
 
 
 # ------------------------------------------------------------------------------------------ against theory
@@ -175,6 +172,32 @@ def test_a_front_rate_limit_slews_only_the_front_at_its_slope(kind):
             assert np.diff(tr[f"u_{c}"])[:5] == pytest.approx([np.sign(f) * rate * DT] * 5, abs=1e-9)
         else:
             assert np.all(tr[f"u_{c}"] == f), c  # unlimited: the section has no rate_limit
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_a_front_rate_limit_runs_compiled_as_the_python_loop_runs_it(kind, monkeypatch):
+    """The compiled loop slews the front at its rate and leaves the rear unslewed (inf), bit for bit the Python
+    loop's rows (the constant law's kernel: the same force at every corner)."""
+    from tsfnn import sim as sim_module
+    from tsfnn.numba_switch import NUMBA
+
+    if not NUMBA.enabled:
+        pytest.skip("numba off")
+    constant = {"type": "constant", "force": 3000.0}  # N
+    cfg = experiment(kind, sim={"duration": 0.1}, controller=constant, actuator={"rate_limit_front": 1e5})
+    run = sim_module.Simulation(cfg)
+    assert run.compiled
+    run.run()
+    a = run.trajectory()
+    monkeypatch.setattr(sim_module._CompiledChunks, "for_simulation", classmethod(lambda cls, sim: None))
+    b = simulate(cfg)  # the plain reference
+    assert a.column_names == b.column_names
+    for c in a.column_names:
+        assert a[c].tobytes() == b[c].tobytes(), c
+    k = np.arange(len(a))
+    for c in CORNERS[kind]:
+        expected = np.minimum(3000.0, 1e5 * DT * (k + 1)) if front(c) else np.full(len(a), 3000.0)  # N
+        np.testing.assert_allclose(a[f"u_{c}"], expected, rtol=0, atol=1e-9, err_msg=c)
 
 
 def test_each_axle_slews_at_its_own_rate_on_the_full_car():

@@ -114,13 +114,17 @@ def _compiled_loop_here():
 @pytest.mark.skipif(not _compiled_loop_here(), reason="no numba or no compiled loop here")
 @pytest.mark.parametrize(
     "more",
-    [{}, {"actuator.time_constant": 0.002, "actuator.delay": 0.001, "tire.model": "contact"}],
-    ids=["ideal", "lag, dead time and contact tire"],
+    [
+        {},
+        {"actuator.time_constant": 0.002, "actuator.delay": 0.001, "tire.model": "contact"},
+        {"actuator.rate_limit": 1e5, "actuator.time_constant": 0.002},
+    ],
+    ids=["ideal", "lag, dead time and contact tire", "rate limit and lag"],
 )
 def test_an_episode_runs_compiled_and_is_the_python_loops_bit_for_bit(monkeypatch, more):
     """A varying action with a tire fault inside a period (row 401): the compiled loop around the held action, and
     its compiled reward terms (the ideal plant's: F_z of eq. (2)), give the rows, observations, rewards and infos of
-    the Python loop exactly; the plant with MuJoCo's lag, dead time and contact tire too."""
+    the Python loop exactly; the plant with MuJoCo's lag, dead time and contact tire too, and a rate limit."""
     from tsfnn.numba_switch import NUMBA
 
     overrides = {**SHORT, **more, "faults": [{"time": 0.2005, "K_t_factor": 3.0, "C_t_factor": 2.0}]}
@@ -143,15 +147,8 @@ def test_an_episode_runs_compiled_and_is_the_python_loops_bit_for_bit(monkeypatc
     assert fast[-1][3] and np.abs(a["u"]).max() > 2000.0 and a["K_t"][-1] == 3.0 * a["K_t"][0]
 
 
-@pytest.mark.parametrize(
-    "more",
-    [
-        {"sensors.noise_std": [1e-4, 1e-3, 1e-4, 1e-3]},
-        {"actuator.rate_limit": 1e5},
-    ],
-    ids=["sensors", "rate limit"],
-)
-def test_a_rate_limit_or_sensors_keep_the_python_loop(more):
+def test_sensors_keep_the_python_loop():
+    more = {"sensors.noise_std": [1e-4, 1e-3, 1e-4, 1e-3]}
     env = gymnasium.make("tsfnn/Suspension-v0", experiment=PAPER, overrides={**SHORT, **more})
     env.reset()
     env.step(np.array([0.5], np.float32))

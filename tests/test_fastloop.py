@@ -189,15 +189,34 @@ def test_nan_command_stops_both_loops(monkeypatch, spy):
         },
         {"controller": {"type": "tsfnn", "membership": "triangular"}},
         {"controller": {"type": "tsfnn", "rules": "diagonal"}},
-        {"controller": {"type": "tsfnn"}, "actuator": {"rate_limit": 1e5}},
         {"controller": {"type": "tsfnn"}, "sensors": {"noise_std": [1e-4, 0.0, 0.0, 0.0]}},
     ],
-    ids=["reference", "triangular", "diagonal", "rate-limit", "sensors"],
+    ids=["reference", "triangular", "diagonal", "sensors"],
 )
 def test_other_paths_keep_the_python_loop(monkeypatch, spy, sections):
     cfg = _cfg(**sections)
     traj = sim_mod.simulate(cfg)
     assert spy == [] and traj.divergence is None
+
+
+@pytest.mark.parametrize(
+    "actuator",
+    [{"rate_limit": 2e4}, {"rate_limit": 2e4, "time_constant": 0.005, "delay": 0.002}],
+    ids=["rate limit", "rate limit, lag and dead time"],
+)
+def test_a_rate_limited_run_is_compiled_and_bit_identical(monkeypatch, spy, actuator):
+    """The rate limit slewed in the compiled loop (tsfnn.sim's 3''), each row as the Python loop slews it; the T-S
+    FNN adapts on its own saturated command, the plant is driven by the slewed one."""
+    cfg = _cfg(actuator=actuator)
+    (a, ca), (b, cb) = _both(cfg, monkeypatch)
+    assert len(spy) == 1, "a rate limit must take the compiled loop"
+    _assert_identical(a, b)
+    assert ca.A.tobytes() == cb.A.tobytes()
+    slew = actuator["rate_limit"] * cfg.sim.dt  # N per physics step
+    if len(actuator) == 1:  # the force applied is the slewed ctrl itself: at its rate where the command runs away
+        du = np.abs(np.diff(np.concatenate([[0.0], a["u"]])))
+        assert du.max() <= slew * (1 + 1e-9) and np.count_nonzero(du >= slew * (1 - 1e-9)) > 10
+    assert not np.array_equal(a["u"], a["u_cmd"])
 
 
 def test_the_controller_offers_the_loop_only_for_the_compiled_kernel(monkeypatch):

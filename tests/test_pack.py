@@ -250,10 +250,12 @@ def test_what_cannot_share_a_pack_is_refused_by_name():
     longer = load_experiment("experiments/paper.toml", ["sim.duration=1.5"])
     with pytest.raises(ValueError, match="case 1: its n_rows differs"):
         SimulationPack([Simulation(a), Simulation(longer)])
+    sensed = load_experiment("experiments/paper.toml", ["sim.duration=1.0", "sensors.delay=0.002"])
+    assert pack_key(sensed) is None  # sampled and delayed in Python: alone
+    with pytest.raises(ValueError, match="case 1: its plant has \\[sensors\\]"):
+        SimulationPack([Simulation(a), Simulation(sensed)])
     slewed = load_experiment("experiments/paper.toml", ["sim.duration=1.0", "actuator.rate_limit=1e5"])
-    assert pack_key(slewed) is None  # slewed in Python every physics step: alone
-    with pytest.raises(ValueError, match="case 1: its plant has a rate limit or \\[sensors\\]"):
-        SimulationPack([Simulation(a), Simulation(slewed)])
+    assert pack_key(slewed) is not None and pack_key(slewed) != pack_key(a)  # slewed in the loop: packs apart
     lag = load_experiment("experiments/paper.toml", ["sim.duration=1.0", "actuator.time_constant=0.01"])
     assert pack_key(lag) is not None and pack_key(lag) != pack_key(a)  # a pack holds one structure
     with pytest.raises(ValueError, match="case 1: its model's \\w+ differs"):
@@ -403,10 +405,11 @@ def test_on_ray_a_pack_whose_process_dies_runs_its_cases_alone_and_charges_only_
 
 # --------------------------------------------------------------------------------------------- the non-ideal plant
 
-#: The non-ideal plant that the compiled loop runs (tsfnn.sim.compiled_plant): an actuator lag and dead time, the
-#: contact tire, bump stops close enough to be hit (their force columns nonzero).
+#: The non-ideal plant that the compiled loop runs (tsfnn.sim.compiled_plant): an actuator lag, rate limit and dead
+#: time, the contact tire, bump stops close enough to be hit (their force columns nonzero).
 NONIDEAL = [
     "actuator.time_constant=0.01",
+    "actuator.rate_limit=2e4",
     "actuator.delay=0.003",
     "tire.model=contact",
     "suspension.travel_limit=0.004",
@@ -416,13 +419,13 @@ NONIDEAL_VARIANTS = {  # a fault at a different time per case, the rolling tire,
         ["faults.0.time=0.3", "road.segments.0.start=0.2"],
         ["faults.0.time=0.5", "plant.m_s=320", "tire.model=rolling", "road.segments.0.start=0.1"],
         ["sim.initial_state=[0.0, 0.0, 0.0, 0.0]", "road.segments.0.start=0.3", "sim.divergence_limit=0.05"],
-        ["faults.0.time=0.45", "actuator.time_constant=0.02", "actuator.delay=0.0028"],  # its history as long
+        ["faults.0.time=0.45", "actuator.time_constant=0.02", "actuator.delay=0.0028", "actuator.rate_limit=1e4"],
     ],
     "full_car": [
         ["faults.0.time=0.3", "road.segments.0.start=0.2"],
         ["faults.0.time=0.5", "faults.0.corner=rl", "road.segments.0.start=0.1", "tire.model=rolling"],
         [f"sim.initial_state=[{', '.join(['0.0'] * 14)}]", "road.segments.0.start=0.3", "sim.divergence_limit=0.05"],
-        ["faults.0.time=0.45", "vehicle.m_s=1500"],
+        ["faults.0.time=0.45", "vehicle.m_s=1500", "actuator.rate_limit_rear=1e4"],  # its own rate at the rear
     ],
 }
 
@@ -450,6 +453,36 @@ def test_the_compiled_loop_runs_the_non_ideal_plant_as_the_python_loop_does(vehi
     u = [c for c in traj.columns if c.startswith("u") and not c.startswith("u_cmd")]
     cmd = [c.replace("u", "u_cmd", 1) for c in u]
     assert all(not np.array_equal(traj.columns[a], traj.columns[b]) for a, b in zip(u, cmd))  # the lagged force
+
+
+#: Rate limits alone (N/s): the force applied is then the slewed ctrl itself, each row's step at most rate dt.
+RATES = {"quarter_car": (["actuator.rate_limit=2e4"], {"": 2e4}), "full_car": (
+    ["actuator.rate_limit=4e3", "actuator.rate_limit_rear=2e3"],
+    {"_fl": 4e3, "_fr": 4e3, "_rl": 2e3, "_rr": 2e3},
+)}  # fmt: skip
+
+
+@needs_numba
+@pytest.mark.parametrize("vehicle", ["quarter_car", "full_car"])
+def test_the_compiled_loop_slews_each_actuator_at_its_rate_as_the_python_loop_does(vehicle, monkeypatch):
+    from tsfnn import sim as sim_module
+
+    overrides, rates = RATES[vehicle]
+    path = "experiments/paper.toml" if vehicle == "quarter_car" else f"experiments/{vehicle}.toml"
+    config = load_experiment(path, ["sim.duration=0.7", "controller.type=skyhook", "controller.c_sky=8000"] + overrides)
+    compiled = Simulation(config)
+    assert compiled.compiled
+    compiled.run()
+    traj = compiled.trajectory()
+    dt = config.sim.dt
+    for corner, rate in rates.items():
+        du = np.abs(np.diff(np.concatenate([[0.0], traj.columns["u" + corner]])))  # from rest: ctrl_{-1} = 0 (N)
+        assert du.max() <= rate * dt * (1 + 1e-9), corner  # never faster than its rate
+        assert np.count_nonzero(du >= rate * dt * (1 - 1e-9)) > 10, corner  # and at it where the command runs away
+        assert not np.array_equal(traj.columns["u" + corner], traj.columns["u_cmd" + corner]), corner
+    monkeypatch.setattr(sim_module._CompiledChunks, "for_simulation", classmethod(lambda cls, sim: None))
+    python = simulate(config)  # the plain reference
+    _same_run(python, traj, f"{vehicle}: compiled against Python")
 
 
 @needs_numba
@@ -513,9 +546,10 @@ def test_a_non_ideal_batch_in_packs_gives_every_case_the_row_it_has_alone(tmp_pa
              for i in range(3)]  # fmt: skip
     cases.append(("rolling", "none", nonideal.replace('"contact"', '"rolling"')))
     cases.append(("diverges", "none", nonideal + '"sim.divergence_limit" = 0.021\n'))
-    cases.append(("slewed", "none", nonideal + '"actuator.rate_limit" = 1e5\n'))  # the Python loop: alone
+    cases.append(("sensed", "none", nonideal + '"sensors.delay" = 0.002\n'))  # the Python loop: alone
+    cases += [(f"slewed{i}", "none", nonideal + f'"actuator.rate_limit" = {r}\n') for i, r in enumerate((1e5, 4e4))]
     sweep = _packed_sweep(tmp_path, cases)
-    assert [len(t) for t in packed_tasks(sweep.cases, 4)] == [4, 1, 1]
+    assert [len(t) for t in packed_tasks(sweep.cases, 4)] == [4, 1, 1, 2]  # the slewed: a structure of their own
     packed, alone = tmp_path / "packed", tmp_path / "alone"
     run_batch(sweep, packed, workers=1, pack=4, progress=False)
     run_batch(sweep, alone, workers=1, pack=1, progress=False)

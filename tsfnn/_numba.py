@@ -30,7 +30,8 @@ index pickles the kernel's type, and a later process without that kind's module 
 time.
 
 The loop (:func:`closed_loop`): rows of ``tsfnn.sim``'s loop (the steps of its docstring, on the ideal plant or one
-whose non-idealities MuJoCo carries: then 4', the force sensors' rows) for the cases of one
+whose non-idealities MuJoCo carries or the loop itself slews: then 3'', the rate limit, and 4', the force sensors'
+rows) for the cases of one
 MuJoCo model (a pack, ``tsfnn.pack``: each case at its own row, one ``mj_step`` for all; a run alone is the pack of
 one, given as tuples of one, a pack as typed lists) with
 MuJoCo's ``mj_step`` called from the C library the bindings loaded, and the kernel's step called directly: the same
@@ -267,8 +268,10 @@ MjView = namedtuple(
 )
 #: A case's time base, road (n, n_wheels) and logs (rows of the trajectory: x_log (n, n_x), acc_log (n, n_acc),
 #: u_cmd_log and u_log (n, n_act), sig_log (n, n_sig), F_z_log and bump_log (n, n_corners) where the plant measures
-#: them, else a stand-in of the same type) and the loop's constants.
-Logs = namedtuple("Logs", "t z_r dz_r x_log acc_log u_cmd_log u_log sig_log F_z_log bump_log every u_max lim")
+#: them, else a stand-in of the same type), the loop's constants, and slew (n_act,) the most each actuator's ctrl
+#: moves toward its saturated command in one physics step (N: ``[actuator] rate_limit`` dt, inf at an actuator
+#: without one), empty when no actuator has a rate limit (ctrl is then the command itself).
+Logs = namedtuple("Logs", "t z_r dz_r x_log acc_log u_cmd_log u_log sig_log F_z_log bump_log every u_max lim slew")
 
 _mj_step = numba.types.ExternalFunction("mj_step", numba.types.void(numba.types.uint64, numba.types.uint64))
 
@@ -314,12 +317,14 @@ def _closed_loop(mjs, kerns, logss, n, rows, xs, states, stops):
     """``n`` rows of the cases of one MuJoCo model (a pack; a run is the pack of one), one ``mj_step`` a row.
 
     Per case c (``mjs[c]``, ``kerns[c]``, ``logss[c]``): ``rows[c]`` the row it is at (each case its own: a vector
-    environment's episodes restart apart), advanced in place; ``states[c]`` = (u_prev, u, u_cmd) per actuator
-    (n_act each), carried between calls, then the plant's state x at the row reached (what ``plant.state()``
-    reads); ``xs[c]`` the controller's x at the last control row; ``stops[c]`` = (code, row): (DONE, 0) while it
-    runs, else why and at which row it stopped, after which it is held at rest (:func:`_rest`) and no longer
-    logged; PAUSED (set by the caller): not stepped by this call, held where it is (:func:`_save`). Every running
-    case must have ``n`` rows left.
+    environment's episodes restart apart), advanced in place; ``states[c]`` = (u_prev, u, u_cmd, slewed) per
+    actuator (n_act each; slewed: ctrl after the rate limit, ``logs.slew``, at the last row), carried between calls,
+    then the plant's state x at the row reached (what ``plant.state()`` reads); ``xs[c]`` the controller's x at the
+    last control row; ``stops[c]`` = (code, row): (DONE, 0) while it runs, else why and at which row it stopped,
+    after which it is held at rest (:func:`_rest`) and no longer logged (nor slewed: its ctrl stays where it was);
+    PAUSED (set by the caller): not stepped by this call, held where it is (:func:`_save`). Every running case must
+    have ``n`` rows left. With ``logs.slew`` each running case's ctrl is slewed toward its u every row, after its
+    control step (``tsfnn.sim``'s 3'': the same comparisons and sums as the Python loop's).
     Returns DONE, or BAD_QACC when MuJoCo's instability warning is seen on a control row (MuJoCo has then reset the
     whole model: every case of the pack stops there).
     """
@@ -343,11 +348,12 @@ def _closed_loop(mjs, kerns, logss, n, rows, xs, states, stops):
             pos_i, pos_x, vel_i, vel_x, ir, irv, act = mj.pos_i, mj.pos_x, mj.vel_i, mj.vel_x, mj.ir, mj.irv, mj.act
             x, state = xs[c], states[c]
             n_x, n_act = x.size, act.size
-            u_prev, u, u_cmd, x_reached = (
+            u_prev, u, u_cmd, slewed, x_reached = (
                 state[:n_act],
                 state[n_act : 2 * n_act],
                 state[2 * n_act : 3 * n_act],
-                state[3 * n_act :],
+                state[3 * n_act : 4 * n_act],
+                state[4 * n_act :],
             )
             for j in range(ir.size):
                 qpos[ir[j]] = logs.z_r[k, j]
@@ -400,6 +406,14 @@ def _closed_loop(mjs, kerns, logss, n, rows, xs, states, stops):
                     _rest(mj)
                     _hold(mj)
                 continue
+            slew = logs.slew
+            if slew.size:  # the rate limit (tsfnn.sim's 3''): ctrl slews toward u by at most slew, each row
+                for i in range(n_act):
+                    s, v, r = slewed[i], u[i], slew[i]
+                    du = v - s
+                    s = s + r if du > r else (s - r if du < -r else v)
+                    slewed[i] = s
+                    ctrl[act[i]] = s
             x_log = logs.x_log
             for j in range(n_x):
                 x_log[k, j] = xk[j]
@@ -432,7 +446,7 @@ def _closed_loop(mjs, kerns, logss, n, rows, xs, states, stops):
             _hold(mjs[c])
         if stops[c, 0] == DONE:
             mj, state = mjs[c], states[c]
-            x_reached = state[3 * mj.act.size :]
+            x_reached = state[4 * mj.act.size :]
             for j in range(mj.pos_i.size):
                 x_reached[mj.pos_x[j]] = mj.qpos[mj.pos_i[j]]
             for j in range(mj.vel_i.size):

@@ -27,8 +27,8 @@ Events are handled outside the step loop: faults in ``run_chunk`` between inner 
 row), progress between the chunks of ``run``. The inner loop (steps 2-4) has two implementations, chosen once per
 run: Python (:class:`_PythonChunks`), and, when the controller's ``compute`` is a compiled kernel (the T-S FNN's
 grid, ``hinf``'s linear law, the Gymnasium environment's held action: ``compiled_kernel()``) and the plant has no
-rate limit or ``[sensors]`` (:func:`compiled_plant`: the ideal plant, or MuJoCo's lag, dead time, contact tire and
-bump stops, their forces logged as 4' says), the same loop compiled whole with MuJoCo's ``mj_step``
+``[sensors]`` (:func:`compiled_plant`: the ideal plant, or MuJoCo's lag, dead time, contact tire and bump stops, their
+forces logged as 4' says, and the rate limit, 3''), the same loop compiled whole with MuJoCo's ``mj_step``
 (:func:`tsfnn._numba.closed_loop`): the same steps in the same order on the same memory, bit for bit the Python
 rows (tests/test_fastloop.py); the T-S FNN's paper run about 1.5x the bare physics loop instead of 1.9x
 (benchmarks/closed_loop.py), hinf's about 1.0x instead of 1.85x.
@@ -454,9 +454,10 @@ def ideal_plant(config: ExperimentConfig) -> bool:
 def compiled_plant(config: ExperimentConfig) -> bool:
     """Whether the compiled loop (and a pack, :mod:`tsfnn.pack`) runs the experiment's plant: the ideal one, or a
     non-ideal one whose non-idealities MuJoCo itself carries (``[actuator]`` time_constant and delay, the contact
-    and rolling tire, bump stops; ``[mismatch]`` is numbers). Not ``[actuator] rate_limit`` (slewed in Python every
-    physics step) nor ``[sensors]`` (sampled, noisy and delayed in Python): those run in the Python loop."""
-    return all(v is None for _, v in config.actuator.values_of("rate_limit")) and not config.sensors.active
+    and rolling tire, bump stops; ``[mismatch]`` is numbers) or the loop slews (``[actuator] rate_limit`` and its
+    per-axle overrides, 3''). Not ``[sensors]`` (sampled, noisy and delayed in Python): that runs in the Python
+    loop."""
+    return not config.sensors.active
 
 
 def passive_passes_limit(config: ExperimentConfig, time_s: float, margin_s: float = 0.5) -> float | None:
@@ -821,9 +822,9 @@ class _PythonChunks:
 
 class _CompiledChunks:
     """Rows of the loop in tsfnn._numba's compiled loop (the same steps on the same memory, bit for bit the Python
-    rows; the plant ideal, or non-ideal without a rate limit or ``[sensors]``: :func:`compiled_plant`, its forces
-    logged from the sensors the Python loop reads, 4'), offered when the controller's ``compute`` is a compiled
-    kernel itself (its ``compiled_kernel()`` returns the kernel's arrays, of any kind that
+    rows; the plant ideal, or non-ideal without ``[sensors]``: :func:`compiled_plant`, the rate limit slewed as
+    3'' says, its forces logged from the sensors the Python loop reads, 4'), offered when the controller's
+    ``compute`` is a compiled kernel itself (its ``compiled_kernel()`` returns the kernel's arrays, of any kind that
     :func:`tsfnn._numba.control_step` knows).
 
     The loop steps the cases of one MuJoCo model (:mod:`tsfnn.pack`): ``sims``, ``kerns`` and ``views`` are each
@@ -891,9 +892,10 @@ class _CompiledChunks:
         group = _numba.typed_list if lists else tuple
         self.mjs, self.kerns, self.logs = group(views), group(kerns), group(logs)
         self.xs = np.empty((len(sims), n_x))
-        # u_prev, u, u_cmd per actuator, carried between chunks, then the plant's x at the row reached, per case
-        self.states = np.zeros((len(sims), 3 * n_act + n_x))
-        self.x_reached = self.states[:, 3 * n_act :]
+        # u_prev, u, u_cmd, slewed (ctrl after the rate limit) per actuator, carried between chunks, then the plant's
+        # x at the row reached, per case
+        self.states = np.zeros((len(sims), 4 * n_act + n_x))
+        self.x_reached = self.states[:, 4 * n_act :]
         self.rows = np.zeros(len(sims), dtype=np.int64)  # the row each case is at
         self.stops = np.zeros((len(sims), 2), dtype=np.int64)  # (code, row) of each case: (DONE, 0) while it runs
         args = (self.mjs, self.kerns, self.logs, 0, self.rows, self.xs, self.states, self.stops)
@@ -911,6 +913,10 @@ class _CompiledChunks:
 
         rows = lambda a: a.reshape(len(a), -1)  # noqa: E731 (the quarter car's (n,) columns as (n, 1) views)
         n_c = len(sim.plant.corner_names)
+        # the rate limit's slew per actuator (N per physics step; _PythonChunks' numbers), none without a rate limit
+        rates = [sim.config.actuator.at_corner(c).rate_limit for c in sim.plant.corner_names]
+        dt = sim.config.sim.dt
+        slew = [r * dt if r is not None else math.inf for r in rates] if any(r is not None for r in rates) else []
         stand_in = lambda a: rows(a if a is not None else _Logs.corners(2, n_c))  # noqa: E731 (of the same type)
         return _numba.Logs(
             sim.t,
@@ -926,6 +932,7 @@ class _CompiledChunks:
             min(sim.every, sim.n_rows + 1),  # a control period past the run's end: row 0 alone (and int64 holds it)
             float(sim.plant.config.u_max),
             float(sim.config.sim.divergence_limit),
+            np.array(slew, dtype=np.float64),
         )
 
     def observation(self, k: int, case: int = 0) -> np.ndarray:
