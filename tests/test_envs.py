@@ -118,13 +118,20 @@ def _compiled_loop_here():
         {},
         {"actuator.time_constant": 0.002, "actuator.delay": 0.001, "tire.model": "contact"},
         {"actuator.rate_limit": 1e5, "actuator.time_constant": 0.002},
+        {
+            "sensors.noise_std": [1e-4, 1e-3, 1e-4, 1e-3],
+            "sensors.quantization": [1e-4, 0.0, 1e-4, 0.0],
+            "sensors.delay": 0.002,
+            "sensors.sample_period": 0.0015,
+        },
     ],
-    ids=["ideal", "lag, dead time and contact tire", "rate limit and lag"],
+    ids=["ideal", "lag, dead time and contact tire", "rate limit and lag", "sensors"],
 )
 def test_an_episode_runs_compiled_and_is_the_python_loops_bit_for_bit(monkeypatch, more):
     """A varying action with a tire fault inside a period (row 401): the compiled loop around the held action, and
     its compiled reward terms (the ideal plant's: F_z of eq. (2)), give the rows, observations, rewards and infos of
-    the Python loop exactly; the plant with MuJoCo's lag, dead time and contact tire too, and a rate limit."""
+    the Python loop exactly; the plant with MuJoCo's lag, dead time and contact tire too, a rate limit, and
+    ``[sensors]`` (the observations the measured samples, taken between chunks as in the loop)."""
     from tsfnn.numba_switch import NUMBA
 
     overrides = {**SHORT, **more, "faults": [{"time": 0.2005, "K_t_factor": 3.0, "C_t_factor": 2.0}]}
@@ -145,14 +152,6 @@ def test_an_episode_runs_compiled_and_is_the_python_loops_bit_for_bit(monkeypatc
     for c in b.columns:
         assert a[c].tobytes() == b[c].tobytes(), c
     assert fast[-1][3] and np.abs(a["u"]).max() > 2000.0 and a["K_t"][-1] == 3.0 * a["K_t"][0]
-
-
-def test_sensors_keep_the_python_loop():
-    more = {"sensors.noise_std": [1e-4, 1e-3, 1e-4, 1e-3]}
-    env = gymnasium.make("tsfnn/Suspension-v0", experiment=PAPER, overrides={**SHORT, **more})
-    env.reset()
-    env.step(np.array([0.5], np.float32))
-    assert not env.unwrapped._sim.compiled
 
 
 def test_a_constant_action_is_the_constant_controller_and_the_observation_is_the_state():

@@ -189,9 +189,8 @@ def test_nan_command_stops_both_loops(monkeypatch, spy):
         },
         {"controller": {"type": "tsfnn", "membership": "triangular"}},
         {"controller": {"type": "tsfnn", "rules": "diagonal"}},
-        {"controller": {"type": "tsfnn"}, "sensors": {"noise_std": [1e-4, 0.0, 0.0, 0.0]}},
     ],
-    ids=["reference", "triangular", "diagonal", "sensors"],
+    ids=["reference", "triangular", "diagonal"],
 )
 def test_other_paths_keep_the_python_loop(monkeypatch, spy, sections):
     cfg = _cfg(**sections)
@@ -199,24 +198,42 @@ def test_other_paths_keep_the_python_loop(monkeypatch, spy, sections):
     assert spy == [] and traj.divergence is None
 
 
+SENSORS = {  # noise on every state, quantization on two, a delay, sampled every 1.5 ms (3 rows; the control period 2)
+    "noise_std": [1e-4, 1e-3, 1e-4, 1e-3],
+    "quantization": [2e-4, 0.0, 1e-4, 0.0],
+    "delay": 0.002,
+    "sample_period": 0.0015,
+}
+
+
 @pytest.mark.parametrize(
-    "actuator",
-    [{"rate_limit": 2e4}, {"rate_limit": 2e4, "time_constant": 0.005, "delay": 0.002}],
-    ids=["rate limit", "rate limit, lag and dead time"],
+    "actuator, sensors",
+    [
+        ({"rate_limit": 2e4}, None),
+        ({"rate_limit": 2e4, "time_constant": 0.005, "delay": 0.002}, None),
+        (None, SENSORS),
+        ({"rate_limit": 2e4}, SENSORS),
+    ],
+    ids=["rate limit", "rate limit, lag and dead time", "sensors", "rate limit and sensors"],
 )
-def test_a_rate_limited_run_is_compiled_and_bit_identical(monkeypatch, spy, actuator):
-    """The rate limit slewed in the compiled loop (tsfnn.sim's 3''), each row as the Python loop slews it; the T-S
-    FNN adapts on its own saturated command, the plant is driven by the slewed one."""
-    cfg = _cfg(actuator=actuator)
+def test_a_rate_limited_or_measured_run_is_compiled_and_bit_identical(monkeypatch, spy, actuator, sensors):
+    """The rate limit slewed (tsfnn.sim's 3'') and the measured path (3': each sample from the state, its noise and
+    quantization, the sample seen after the delay) in the compiled loop, each row as the Python loop has it; the
+    T-S FNN adapts on what it sees and on its own saturated command, the plant is driven by the slewed one."""
+    cfg = _cfg(**({"actuator": actuator} if actuator else {}), **({"sensors": sensors} if sensors else {}))
     (a, ca), (b, cb) = _both(cfg, monkeypatch)
-    assert len(spy) == 1, "a rate limit must take the compiled loop"
+    assert len(spy) == 1, "a rate limit and [sensors] must take the compiled loop"
     _assert_identical(a, b)
     assert ca.A.tobytes() == cb.A.tobytes()
-    slew = actuator["rate_limit"] * cfg.sim.dt  # N per physics step
-    if len(actuator) == 1:  # the force applied is the slewed ctrl itself: at its rate where the command runs away
-        du = np.abs(np.diff(np.concatenate([[0.0], a["u"]])))
-        assert du.max() <= slew * (1 + 1e-9) and np.count_nonzero(du >= slew * (1 - 1e-9)) > 10
-    assert not np.array_equal(a["u"], a["u_cmd"])
+    if actuator is not None:
+        slew = actuator["rate_limit"] * cfg.sim.dt  # N per physics step
+        if len(actuator) == 1:  # the force applied is the slewed ctrl: at its rate where the command runs away
+            du = np.abs(np.diff(np.concatenate([[0.0], a["u"]])))
+            assert du.max() <= slew * (1 + 1e-9) and np.count_nonzero(du >= slew * (1 - 1e-9)) > 10
+        assert not np.array_equal(a["u"], a["u_cmd"])
+    if sensors is not None:
+        z_s = a["z_s_meas"]
+        assert not np.array_equal(z_s, a["z_s"]) and np.all(np.abs(np.round(z_s / 2e-4) * 2e-4 - z_s) < 1e-15)
 
 
 def test_the_controller_offers_the_loop_only_for_the_compiled_kernel(monkeypatch):

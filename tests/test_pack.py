@@ -251,9 +251,7 @@ def test_what_cannot_share_a_pack_is_refused_by_name():
     with pytest.raises(ValueError, match="case 1: its n_rows differs"):
         SimulationPack([Simulation(a), Simulation(longer)])
     sensed = load_experiment("experiments/paper.toml", ["sim.duration=1.0", "sensors.delay=0.002"])
-    assert pack_key(sensed) is None  # sampled and delayed in Python: alone
-    with pytest.raises(ValueError, match="case 1: its plant has \\[sensors\\]"):
-        SimulationPack([Simulation(a), Simulation(sensed)])
+    assert pack_key(sensed) is not None and pack_key(sensed) != pack_key(a)  # measured in the loop: packs apart
     slewed = load_experiment("experiments/paper.toml", ["sim.duration=1.0", "actuator.rate_limit=1e5"])
     assert pack_key(slewed) is not None and pack_key(slewed) != pack_key(a)  # slewed in the loop: packs apart
     lag = load_experiment("experiments/paper.toml", ["sim.duration=1.0", "actuator.time_constant=0.01"])
@@ -430,17 +428,44 @@ NONIDEAL_VARIANTS = {  # a fault at a different time per case, the rolling tire,
 }
 
 
-def _nonideal(vehicle: str, variants, nonideal=NONIDEAL):
+def _per_state(vehicle: str, pos: float, vel: float) -> str:
+    n = 2 if vehicle == "quarter_car" else 7  # the quarter car's [z_s, dz_s, z_u, dz_u]; a vehicle's [q, dq]
+    return "[" + ", ".join([str(pos), str(vel)] * 2 if n == 2 else [str(pos)] * n + [str(vel)] * n) + "]"
+
+
+#: [sensors] on top (the measured path, tsfnn.sim's 3'): noise on every state, quantization, a delay, each case its
+#: own seed, sample period, delay or resolution (NONIDEAL_VARIANTS' order).
+SENSED = {
+    v: [f"sensors.noise_std={_per_state(v, 1e-4, 1e-3)}", f"sensors.quantization={_per_state(v, 1e-4, 0.0)}",
+        "sensors.delay=0.002"]
+    for v in ("quarter_car", "full_car")
+}  # fmt: skip
+SENSED_VARIANTS = {
+    v: [
+        [],
+        ["sim.seed=3", "sensors.sample_period=0.0015"],
+        ["sensors.delay=0.0035"],
+        [f"sensors.quantization={_per_state(v, 0.0, 1e-3)}", "sensors.delay=0.0"],
+    ]
+    for v in ("quarter_car", "full_car")
+}
+
+
+def _nonideal(vehicle: str, variants, nonideal=NONIDEAL, sensed: bool = False):
     path = "experiments/paper.toml" if vehicle == "quarter_car" else f"experiments/{vehicle}.toml"
+    if sensed:
+        nonideal = nonideal + SENSED[vehicle]
+        variants = [v + s for v, s in zip(variants, SENSED_VARIANTS[vehicle])]
     return _cases(path, variants, ["sim.duration=0.7", "controller.type=skyhook"] + nonideal)
 
 
 @needs_numba
+@pytest.mark.parametrize("sensed", [False, True], ids=["", "sensors"])
 @pytest.mark.parametrize("vehicle", ["quarter_car", "full_car"])
-def test_the_compiled_loop_runs_the_non_ideal_plant_as_the_python_loop_does(vehicle, monkeypatch):
+def test_the_compiled_loop_runs_the_non_ideal_plant_as_the_python_loop_does(vehicle, sensed, monkeypatch):
     from tsfnn import sim as sim_module
 
-    config = _nonideal(vehicle, NONIDEAL_VARIANTS[vehicle][:1])[0]
+    config = _nonideal(vehicle, NONIDEAL_VARIANTS[vehicle][:1], sensed=sensed)[0]
     compiled = Simulation(config)
     assert compiled.compiled
     compiled.run()
@@ -453,6 +478,10 @@ def test_the_compiled_loop_runs_the_non_ideal_plant_as_the_python_loop_does(vehi
     u = [c for c in traj.columns if c.startswith("u") and not c.startswith("u_cmd")]
     cmd = [c.replace("u", "u_cmd", 1) for c in u]
     assert all(not np.array_equal(traj.columns[a], traj.columns[b]) for a, b in zip(u, cmd))  # the lagged force
+    meas = [c for c in traj.columns if c.endswith("_meas")]
+    assert len(meas) == (len(compiled.plant.state_names) if sensed else 0)
+    for c in meas:  # measured: noisy, quantized, delayed
+        assert not np.array_equal(traj.columns[c], traj.columns[c[: -len("_meas")]]), c
 
 
 #: Rate limits alone (N/s): the force applied is then the slewed ctrl itself, each row's step at most rate dt.
@@ -486,9 +515,10 @@ def test_the_compiled_loop_slews_each_actuator_at_its_rate_as_the_python_loop_do
 
 
 @needs_numba
+@pytest.mark.parametrize("sensed", [False, True], ids=["", "sensors"])
 @pytest.mark.parametrize("vehicle", ["quarter_car", "full_car"])
-def test_every_case_of_a_non_ideal_pack_is_its_run_alone_bit_for_bit(vehicle):
-    configs = _nonideal(vehicle, NONIDEAL_VARIANTS[vehicle])
+def test_every_case_of_a_non_ideal_pack_is_its_run_alone_bit_for_bit(vehicle, sensed):
+    configs = _nonideal(vehicle, NONIDEAL_VARIANTS[vehicle], sensed=sensed)
     assert len({pack_key(c) for c in configs}) == 1  # the contact and the rolling tire: one structure
     sims = [Simulation(c) for c in configs]
     pack = SimulationPack(sims)
@@ -546,7 +576,7 @@ def test_a_non_ideal_batch_in_packs_gives_every_case_the_row_it_has_alone(tmp_pa
              for i in range(3)]  # fmt: skip
     cases.append(("rolling", "none", nonideal.replace('"contact"', '"rolling"')))
     cases.append(("diverges", "none", nonideal + '"sim.divergence_limit" = 0.021\n'))
-    cases.append(("sensed", "none", nonideal + '"sensors.delay" = 0.002\n'))  # the Python loop: alone
+    cases.append(("sensed", "none", nonideal + '"sensors.delay" = 0.002\n'))  # a structure of its own
     cases += [(f"slewed{i}", "none", nonideal + f'"actuator.rate_limit" = {r}\n') for i, r in enumerate((1e5, 4e4))]
     sweep = _packed_sweep(tmp_path, cases)
     assert [len(t) for t in packed_tasks(sweep.cases, 4)] == [4, 1, 1, 2]  # the slewed: a structure of their own

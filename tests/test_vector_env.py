@@ -37,7 +37,7 @@ ROUGH = {
     "sim.initial_state": [0.0] * 4,
     "road": {"type": "iso8608", "road_class": "C", "speed": 2.0},
 }
-SENSED = {**ROUGH, "sensors.noise_std": [1e-4, 1e-3, 1e-4, 1e-3]}  # the Python loop, the noise seeded by reset
+SENSED = {**ROUGH, "sensors.noise_std": [1e-4, 1e-3, 1e-4, 1e-3]}  # measured in the pack, the noise seeded by reset
 N_STEPS = 130  # past two truncations (steps 50 and 101) of the zero-force sub-environment
 
 
@@ -74,7 +74,7 @@ def _same(a, b):
             assert ia[key].tobytes() == ib[key].tobytes(), key
 
 
-@pytest.mark.parametrize("overrides", [ROUGH, SENSED], ids=["compiled loop", "sensors, Python loop"])
+@pytest.mark.parametrize("overrides", [ROUGH, SENSED], ids=["compiled loop", "sensors"])
 def test_every_sub_environment_is_syncvectorenvs_over_single_environments_bit_for_bit(overrides):
     n = 4
     vec = gymnasium.make_vec("tsfnn/Suspension-v0", n, vectorization_mode="vector_entry_point", experiment=PAPER,
@@ -93,10 +93,10 @@ def test_every_sub_environment_is_syncvectorenvs_over_single_environments_bit_fo
     assert terminated[:, 0].sum() > 10 and not terminated[:, 1].any() and ends[:, 1].sum() == 2
     assert terminated[:, 2:].any() and not ends.all(axis=1).any()
     assert vec.metadata["autoreset_mode"] == sync.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
-    # the sub-environments' rows ran in one MuJoCo model where the plant is ideal, else each alone
+    # the sub-environments' rows ran in one MuJoCo model, with [sensors] too (the compiled loop measures)
     from tsfnn.pack import SimulationPack
 
-    assert isinstance(vec.unwrapped._pack.pack, SimulationPack) == (overrides is ROUGH)
+    assert isinstance(vec.unwrapped._pack.pack, SimulationPack)
 
 
 def test_a_start_beyond_the_limit_terminates_every_first_step_as_in_syncvectorenv():

@@ -270,8 +270,15 @@ MjView = namedtuple(
 #: u_cmd_log and u_log (n, n_act), sig_log (n, n_sig), F_z_log and bump_log (n, n_corners) where the plant measures
 #: them, else a stand-in of the same type), the loop's constants, and slew (n_act,) the most each actuator's ctrl
 #: moves toward its saturated command in one physics step (N: ``[actuator] rate_limit`` dt, inf at an actuator
-#: without one), empty when no actuator has a rate limit (ctrl is then the command itself).
-Logs = namedtuple("Logs", "t z_r dz_r x_log acc_log u_cmd_log u_log sig_log F_z_log bump_log every u_max lim slew")
+#: without one), empty when no actuator has a rate limit (ctrl is then the command itself). The measured path
+#: (``[sensors]``, ``tsfnn.sim``'s 3' and its ``_Sensing``): ps rows per sample (0: none, the controller sees the
+#: state), noise (n_samples, n_x), quant (n_x,) the resolution per state (0: none), samples (n_samples, n_x) as
+#: taken, seen (n,) the sample seen at each row, meas (n, n_x) the measured columns logged (stand-ins without).
+Logs = namedtuple(
+    "Logs",
+    "t z_r dz_r x_log acc_log u_cmd_log u_log sig_log F_z_log bump_log every u_max lim slew "
+    "ps noise quant samples seen meas",
+)
 
 _mj_step = numba.types.ExternalFunction("mj_step", numba.types.void(numba.types.uint64, numba.types.uint64))
 
@@ -368,12 +375,21 @@ def _closed_loop(mjs, kerns, logss, n, rows, xs, states, stops):
             for j in range(n_x):
                 inside = inside and nlim <= xk[j] <= lim
             stop = DONE if inside else STATE_LIMIT
+            ps = logs.ps
+            if ps > 0 and stop == DONE and k % ps == 0:  # sample k // ps: quantize(x_k + noise) (tsfnn.sim's 3')
+                j, samples, noise, quant = k // ps, logs.samples, logs.noise, logs.quant
+                for i in range(n_x):
+                    v = xk[i] + noise[j, i]
+                    if quant[i] > 0:
+                        v = np.rint(v / quant[i]) * quant[i]  # numpy's round to 0 decimals is rint (half to even)
+                    samples[j, i] = v
             every = logs.every
             if stop == DONE and k % every == 0:
                 control = True
                 for j in range(n_x):
                     x[j] = xk[j]
-                commands(kerns[c], logs.t[k], x, u_prev, u_cmd)
+                obs = logs.samples[logs.seen[k]] if ps > 0 else x  # what the controller sees
+                commands(kerns[c], logs.t[k], obs, u_prev, u_cmd)
                 u_max = logs.u_max
                 nan = False
                 for i in range(n_act):
@@ -390,6 +406,7 @@ def _closed_loop(mjs, kerns, logss, n, rows, xs, states, stops):
                         u_prev[i] = u[i]
                     sig, sig_log, u_cmd_log, u_log = kerns[c].sig, logs.sig_log, logs.u_cmd_log, logs.u_log
                     held = mj.frc.size == 0  # the force logged is the command held, else the sensor's, per row
+                    meas = logs.meas
                     for r in range(k, min(k + every, logs.t.size)):
                         for i in range(n_act):
                             u_cmd_log[r, i] = u_cmd[i]
@@ -397,6 +414,9 @@ def _closed_loop(mjs, kerns, logss, n, rows, xs, states, stops):
                                 u_log[r, i] = u[i]
                         for j in range(sig.size):
                             sig_log[r, j] = sig[j]
+                        if ps > 0:
+                            for j in range(n_x):
+                                meas[r, j] = obs[j]
             if stop != DONE:
                 stops[c, 0] = stop
                 stops[c, 1] = k

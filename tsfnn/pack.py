@@ -20,8 +20,8 @@ divergence: it is held at rest from then on and the others go on, their rows unc
 (it resets the whole model) stops the pack (:class:`tsfnn.sim.PackReset`): :func:`simulate_pack` then runs its cases
 again alone. The cases of a pack share what one step shares: the vehicle and its model file, the plant's structure
 (each case's child is its plant's edited file, ``plant.spec()``: an actuator lag, a dead time, a contact tire, bump
-stops, a rate limit each there in every case or in none, with their own contact bits and rates per case; not
-``[sensors]``, which the Python loop runs alone), the time step, integrator, control period and duration, and a
+stops, a rate limit, ``[sensors]`` each there in every case or in none, with their own contact bits, rates and
+sensors' numbers per case), the time step, integrator, control period and duration, and a
 controller whose compute is a compiled kernel of one kind (:func:`pack_key` says which cases may share a pack).
 """
 
@@ -239,7 +239,7 @@ def pack_key(config) -> tuple | None:
     :func:`tsfnn.sim.compiled_plant`). The plant's structure is part of it: whether it has an actuator lag, a dead
     time (and its history's length in steps), a contact tire (the contact and the rolling tire are one structure,
     on other roads), bump stops, a rate limit, each at each corner (a rate's number, like every other number, is
-    the case's own)."""
+    the case's own), and ``[sensors]`` (its noise, quantization, delay and sample period the case's own)."""
     from .plant import history_samples
     from .sim import compiled_plant
 
@@ -254,7 +254,7 @@ def pack_key(config) -> tuple | None:
     delays = tuple(history_samples(a.at_corner(c), s) if a.at_corner(c).delay > 0 else 0 for c in corners)
     stops = tuple(config.suspension.at_corner(c).travel_limit is not None for c in corners)  # an axle may have none
     rates = tuple(a.at_corner(c).rate_limit is not None for c in corners)  # slewed or not (the rates are per case)
-    structure = (lags, delays, config.tire.model in ("contact", "rolling"), stops, rates)
+    structure = (lags, delays, config.tire.model in ("contact", "rolling"), stops, rates, config.sensors.active)
     return (vehicle, s.dt, s.integrator, s.control_every, s.n_steps, c.TYPE, getattr(c, "design", "corner"), structure)
 
 
@@ -341,7 +341,7 @@ class SimulationPack:
             kern = call.kernel
         if kern is None:
             self.close()
-            raise ValueError(f"case {i}: its plant has [sensors] (or numba is off): it runs alone in the Python loop")
+            raise ValueError(f"case {i}: numba is off: it runs alone in the Python loop")
         return kern, call
 
     def _start(self, c: int, s, write: bool = False) -> None:
@@ -476,6 +476,9 @@ class _Member:
 
     def observation(self, k: int) -> np.ndarray:
         return self.loop.observation(k, self.case)
+
+    def state(self, k: int) -> np.ndarray:
+        return self.loop.state(k, self.case)
 
     def run(self, k0: int, k1: int):
         raise RuntimeError("a case of a pack is stepped by its SimulationPack (run_chunk), not alone")

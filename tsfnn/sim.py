@@ -26,9 +26,9 @@ per-corner T-S FNN or hinf; tsfnn._numba's ``Corners``), the corners' states sum
 Events are handled outside the step loop: faults in ``run_chunk`` between inner chunks (a chunk ends at each fault
 row), progress between the chunks of ``run``. The inner loop (steps 2-4) has two implementations, chosen once per
 run: Python (:class:`_PythonChunks`), and, when the controller's ``compute`` is a compiled kernel (the T-S FNN's
-grid, ``hinf``'s linear law, the Gymnasium environment's held action: ``compiled_kernel()``) and the plant has no
-``[sensors]`` (:func:`compiled_plant`: the ideal plant, or MuJoCo's lag, dead time, contact tire and bump stops, their
-forces logged as 4' says, and the rate limit, 3''), the same loop compiled whole with MuJoCo's ``mj_step``
+grid, ``hinf``'s linear law, the Gymnasium environment's held action: ``compiled_kernel()``), on any plant
+(:func:`compiled_plant`: the ideal plant, MuJoCo's lag, dead time, contact tire and bump stops, their forces logged
+as 4' says, the measured path, 3', and the rate limit, 3''), the same loop compiled whole with MuJoCo's ``mj_step``
 (:func:`tsfnn._numba.closed_loop`): the same steps in the same order on the same memory, bit for bit the Python
 rows (tests/test_fastloop.py); the T-S FNN's paper run about 1.5x the bare physics loop instead of 1.9x
 (benchmarks/closed_loop.py), hinf's about 1.0x instead of 1.85x.
@@ -43,7 +43,8 @@ Python loop:
     (``mj_sensorPos``/``mj_sensorVel``: after ``mj_step`` sensordata holds the start of the last step, not x_k) and
     the sample y_j = quantize(x_k + noise_j) is stored; the controller sees the latest sample taken at or before
     t_k - ``sensors.delay`` (the t = 0 sample before that), and ``u_prev`` is its own saturated command (what it
-    knows; the force is not measured);
+    knows; the force is not measured); the compiled loop reads x_k off qpos, qvel instead (what the ``jointpos``
+    and ``jointvel`` sensors copy: the same numbers), and quantizes with ``np.rint`` (``np.round``'s to 0 decimals);
 3''. every physics step the saturated command is slewed toward by at most ``rate_limit`` dt (ctrl_k =
     ctrl_{k-1} + clip(u_sat - ctrl_{k-1}, +-rate_limit dt), ctrl_{-1} = 0; a vehicle's actuator at its axle's
     rate, unslewed where its axle has none); MuJoCo then applies the dead time (actuator ``delay``, zero-order
@@ -235,6 +236,7 @@ class Simulation:
         self._coef_from = [(0, plant.coefficient_vector())]  # (first row, coefficients in force from there)
         self._logs = _Logs(n, len(self.signal_names), plant)
         self.ideal = ideal = ideal_plant(config)
+        self._sensing = _Sensing(self) if config.sensors.active else None
         self.compilable = compiled_plant(config)  #: the compiled loop and packs take its plant (tsfnn.pack)
         self._impl = _CompiledChunks.for_simulation(self) if self.compilable else None
         if self._impl is None:
@@ -332,7 +334,7 @@ class Simulation:
     def state(self) -> np.ndarray:
         """The plant's state at row ``k`` (``state_names``), a new array: read where the rows run (a case of a pack
         runs in the pack's model, not in its plant's)."""
-        return self._impl.observation(self.k) if getattr(self._impl, "packed", False) else self.plant.state()
+        return self._impl.state(self.k) if getattr(self._impl, "packed", False) else self.plant.state()
 
     def show_state(self) -> None:
         """Put the state at row ``k`` and the road there into the plant's own model data (``mj_forward``): what a
@@ -454,10 +456,11 @@ def ideal_plant(config: ExperimentConfig) -> bool:
 def compiled_plant(config: ExperimentConfig) -> bool:
     """Whether the compiled loop (and a pack, :mod:`tsfnn.pack`) runs the experiment's plant: the ideal one, or a
     non-ideal one whose non-idealities MuJoCo itself carries (``[actuator]`` time_constant and delay, the contact
-    and rolling tire, bump stops; ``[mismatch]`` is numbers) or the loop slews (``[actuator] rate_limit`` and its
-    per-axle overrides, 3''). Not ``[sensors]`` (sampled, noisy and delayed in Python): that runs in the Python
-    loop."""
-    return not config.sensors.active
+    and rolling tire, bump stops; ``[mismatch]`` is numbers) or the loop carries itself (``[actuator] rate_limit``
+    and its per-axle overrides, 3''; ``[sensors]``, the measured path, 3'): every plant tsfnn builds. Whether a run
+    is compiled is then its controller's (a compiled kernel; in a pack, a Python controller is called from the
+    loop)."""
+    return True
 
 
 def passive_passes_limit(config: ExperimentConfig, time_s: float, margin_s: float = 0.5) -> float | None:
@@ -563,6 +566,35 @@ class _Logs:
         return np.empty(n) if n_corners == 1 else np.empty((n_corners, n)).T
 
 
+class _Sensing:
+    """The measured path of a run with ``[sensors]`` (3'), what both loops read and fill: ``ps`` rows per sample,
+    ``noise`` (n_samples, n_x) drawn once per run, ``quant`` per state (0: none), ``samples`` (n_samples, n_x) as
+    taken, ``seen`` (n,) the sample the controller sees at each row (the latest taken at or before t_k - delay,
+    sample 0 before that), ``meas`` (n, n_x) the measured columns (the trajectory's ``<state>_meas``, logged per
+    control period)."""
+
+    def __init__(self, sim: Simulation):
+        cfg, plant, sen = sim.config, sim.plant, sim.config.sensors
+        n, dt, n_x = sim.n_rows, cfg.sim.dt, len(plant.state_adr)
+        self.ps = ps = int(round(sen.sample_period / dt)) if sen.sample_period > 0 else sim.every  # rows per sample
+        n_samples = (n - 1) // ps + 1
+        # per state: a vehicle's default (four zeros) is zero for every state (tsfnn.config.SensorConfig)
+        per_state = lambda v: np.asarray(v if len(v) == n_x else np.zeros(n_x), dtype=float)  # noqa: E731
+        rng = np.random.default_rng(cfg.sim.seed)  # the run's one Generator: sensor noise is its only use here
+        self.noise = rng.standard_normal((n_samples, n_x)) * per_state(sen.noise_std)  # (n_samples, n_x)
+        self.quant = per_state(sen.quantization)
+        self.samples = np.empty((n_samples, n_x))
+        self.seen = np.floor(np.maximum(sim.t - sen.delay, 0.0) / (ps * dt) + 1e-9).astype(np.int64)  # (n,)
+        self.meas = meas = np.empty((n_x, n)).T
+        for i, c in enumerate(measured_columns(plant.TYPE)):
+            sim._logs.extra[c] = meas[:, i]
+
+    @property
+    def logs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(samples, seen, meas): what the loops fill or index per row."""
+        return self.samples, self.seen, self.meas
+
+
 class _PythonChunks:
     """Rows of the loop in Python: the steps of the module docstring, with 3', 3'' and 4' where the plant has them.
 
@@ -571,8 +603,7 @@ class _PythonChunks:
     """
 
     def __init__(self, sim: Simulation, ideal: bool):
-        cfg, plant, logs = sim.config, sim.plant, sim._logs
-        n, dt = sim.n_rows, cfg.sim.dt
+        cfg, plant, dt = sim.config, sim.plant, sim.config.sim.dt
         self.sim = sim
         self.ideal = ideal
         self.compute = sim.controller.compute
@@ -610,27 +641,13 @@ class _PythonChunks:
         self.slewed = 0.0 if self.single else [0.0] * n_act  # ctrl_{k-1} per actuator: the actuators start at rest
         self.sensing = sen.active
         if self.sensing:
-            n_x = len(plant.state_adr)
-            ps = int(round(sen.sample_period / dt)) if sen.sample_period > 0 else sim.every  # rows per sample
-            self.ps = ps
-            n_samples = (n - 1) // ps + 1
-            # per state: a vehicle's default (four zeros) is zero for every state (tsfnn.config.SensorConfig)
-            per_state = lambda v: np.asarray(v if len(v) == n_x else np.zeros(n_x), dtype=float)  # noqa: E731
-            rng = np.random.default_rng(cfg.sim.seed)  # the run's one Generator: sensor noise is its only use here
-            self.noise = rng.standard_normal((n_samples, n_x)) * per_state(sen.noise_std)  # (n_samples, n_x)
-            self.quant = per_state(sen.quantization)
+            s = sim._sensing  # the run's noise, samples, seen and measured columns (_Sensing)
+            self.ps, self.noise, self.quant, self.samples, self.seen, self.meas = s.ps, s.noise, s.quant, *s.logs
             self.quantized = bool(np.any(self.quant > 0))
             self.q_safe = np.where(self.quant > 0, self.quant, 1.0)
-            self.samples = np.empty((n_samples, n_x))
             self.taken = -1  # the last sample taken
-            # Sample seen at each row: the latest taken at or before t_k - delay (sample 0 before that).
-            self.seen = np.floor(np.maximum(sim.t - sen.delay, 0.0) / (ps * dt) + 1e-9).astype(np.int64)  # (n,)
             # the quarter car reads its jointpos/jointvel sensors; a vehicle its state (qpos, qvel) itself
             self.sadr = np.array(plant.state_sensor_adr) if self.single else None
-            meas = np.empty((n_x, n)).T
-            for i, c in enumerate(measured_columns(plant.TYPE)):
-                logs.extra[c] = meas[:, i]
-            self.meas = meas
         self.bumps = plant.bump_stops
         if self.bumps and not self.single:
             # the corners with stops (an axle may have none: its force is 0, _Logs) and their sensors
@@ -822,8 +839,8 @@ class _PythonChunks:
 
 class _CompiledChunks:
     """Rows of the loop in tsfnn._numba's compiled loop (the same steps on the same memory, bit for bit the Python
-    rows; the plant ideal, or non-ideal without ``[sensors]``: :func:`compiled_plant`, the rate limit slewed as
-    3'' says, its forces logged from the sensors the Python loop reads, 4'), offered when the controller's
+    rows; the plant ideal, or non-ideal: :func:`compiled_plant`, the measured path as 3' says, the rate limit slewed
+    as 3'' says, its forces logged from the sensors the Python loop reads, 4'), offered when the controller's
     ``compute`` is a compiled kernel itself (its ``compiled_kernel()`` returns the kernel's arrays, of any kind that
     :func:`tsfnn._numba.control_step` knows).
 
@@ -933,10 +950,36 @@ class _CompiledChunks:
             float(sim.plant.config.u_max),
             float(sim.config.sim.divergence_limit),
             np.array(slew, dtype=np.float64),
+            *_CompiledChunks.sensing_of(sim),
         )
 
-    def observation(self, k: int, case: int = 0) -> np.ndarray:
+    @staticmethod
+    def sensing_of(sim: Simulation) -> tuple:
+        """The loop's view of ``sim``'s measured path (tsfnn._numba.Logs' ps noise quant samples seen meas: its
+        :class:`_Sensing`), or stand-ins of the same types (ps 0) without ``[sensors]``."""
+        s = sim._sensing
+        if s is not None:
+            return s.ps, s.noise, s.quant, *s.logs
+        n_x = len(sim.plant.state_adr)
+        none = np.zeros((1, n_x))  # no noise, no samples (never read: ps 0)
+        return 0, none, np.zeros(n_x), none, np.zeros(1, dtype=np.int64), _Logs.corners(2, n_x)
+
+    def state(self, k: int, case: int = 0) -> np.ndarray:
         return self.x_reached[case].copy()  # plant.state() at row k, the row reached, as the loop left it
+
+    def observation(self, k: int, case: int = 0) -> np.ndarray:
+        """The x the controller is given at row ``k`` (the row reached): the state, or with ``[sensors]`` the
+        sample it sees there, sample k // ps taken first on a sampling row (as _PythonChunks.observation; the loop
+        takes it again there, from the same state: the same values)."""
+        s = self.sims[case]._sensing
+        if s is None:
+            return self.state(k, case)
+        n = self.sims[case].n_rows
+        if k % s.ps == 0 and k < n:
+            v = self.x_reached[case] + s.noise[k // s.ps]
+            q_safe = np.where(s.quant > 0, s.quant, 1.0)
+            s.samples[k // s.ps] = np.where(s.quant > 0, np.round(v / q_safe) * q_safe, v)
+        return s.samples[s.seen[min(k, n - 1)]].copy()
 
     def run(self, k0: int, k1: int) -> tuple[int, Divergence | None]:
         """Rows k0 .. k1 - 1 of a run alone: (the row reached, its divergence or None)."""
