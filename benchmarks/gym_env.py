@@ -32,8 +32,9 @@ physics steps in the paper's experiment; load 3.3-4.3, medians of 3): the rows i
 per step 1.18-1.23x (``run_chunk``'s Python and the call into the loop, through its entry point: numba's typing of
 its dozen arrays, skipped there, cost 0.5x), the reward terms +0.12x (compiled, ``tsfnn._numba.reward_terms``; in
 Python 0.25x), the observation +0.2x (left by the loop in its state, copied and checked against the box), the
-step's own Python (the action, the reward, ``info``) +0.1x. Without numba, or with ``[sensors]``, a non-ideal
-actuator, the contact tire or bump stops, the episode runs the Python loop, as before (2.8x on a quieter machine).
+step's own Python (the action, the reward, ``info``) +0.1x. Without numba the episode runs the Python loop (2.8x
+on a quieter machine); the non-ideal plant (``[actuator]``, ``[sensors]``, the contact tire, bump stops) runs
+compiled too (not measured here).
 """
 
 import argparse
