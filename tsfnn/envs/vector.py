@@ -10,9 +10,9 @@ environment i's observations, rewards, terminations, truncations and ``info`` ar
 The sub-episodes are N :class:`tsfnn.sim.Simulation` runs built, observed and rewarded by the single environment's
 own code (``tsfnn.envs.suspension``: ``_Episode``, ``step_episodes``); their rows run in one MuJoCo model
 (:class:`tsfnn.pack.SimulationPack`: the N quarter cars stepped by one ``mj_step``, each episode in its
-sub-environment's place, an autoreset's new episode put in where the last one was), or, with numba off, a plant
-the compiled loop does not run (``[actuator] rate_limit``, ``[sensors]``: :func:`tsfnn.sim.compiled_plant`) or a
-dead time, each alone (``_Pack.advance`` is the one function that runs them).
+sub-environment's place, an autoreset's new episode put in where the last one was; a rate limit and ``[sensors]``
+too, each episode its own noise), or, with numba off or a dead time, each alone (``_Pack.advance`` is the one
+function that runs them).
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ __all__ = ["SuspensionVectorEnv"]
 class _Pack:
     """The sub-environments' runs in one MuJoCo model (:class:`tsfnn.pack.SimulationPack`), each episode in its
     sub-environment's place (a new one put in by :meth:`place`), or, where they cannot share one (numba off, a
-    rate limit or ``[sensors]``, a dead time), each run alone (:func:`tsfnn.envs.suspension.run_each`)."""
+    dead time), each run alone (:func:`tsfnn.envs.suspension.run_each`)."""
 
     def __init__(self):
         self.pack = None
