@@ -102,11 +102,9 @@ def test_an_axle_is_unlimited_only_where_neither_the_section_nor_its_override_li
 )
 def test_an_override_alone_makes_the_plant_non_ideal(section, key, value):
     from tsfnn.pack import pack_key
-    from tsfnn.sim import compiled_plant
 
     cfg, ideal = experiment("full_car", **{section: {key: value}}), experiment("full_car")
     assert not ideal_plant(cfg) and ideal_plant(ideal) and pack_key(ideal) is not None
-    assert compiled_plant(cfg)  # MuJoCo's lag, dead time or bump stops, or the loop's slew, at one axle
     assert pack_key(cfg) is not None and pack_key(cfg) != pack_key(ideal)  # packs of that structure
 
 

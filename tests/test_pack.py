@@ -403,7 +403,7 @@ def test_on_ray_a_pack_whose_process_dies_runs_its_cases_alone_and_charges_only_
 
 # --------------------------------------------------------------------------------------------- the non-ideal plant
 
-#: The non-ideal plant that the compiled loop runs (tsfnn.sim.compiled_plant): an actuator lag, rate limit and dead
+#: The non-ideal plant in the compiled loop: an actuator lag, rate limit and dead
 #: time, the contact tire, bump stops close enough to be hit (their force columns nonzero).
 NONIDEAL = [
     "actuator.time_constant=0.01",

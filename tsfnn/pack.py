@@ -233,18 +233,14 @@ def case_addresses(pack: Pack, case: int, single: mujoco.MjModel):
 # --------------------------------------------------------------------------------------------- stepping packs
 
 
-def pack_key(config) -> tuple | None:
+def pack_key(config) -> tuple:
     """What the cases of one pack share, read off an experiment's config (before anything is built): equal keys may
-    share a pack; None for a case that runs alone (a plant the compiled loop does not run:
-    :func:`tsfnn.sim.compiled_plant`). The plant's structure is part of it: whether it has an actuator lag, a dead
+    share a pack. The plant's structure is part of it: whether it has an actuator lag, a dead
     time (and its history's length in steps), a contact tire (the contact and the rolling tire are one structure,
     on other roads), bump stops, a rate limit, each at each corner (a rate's number, like every other number, is
     the case's own), and ``[sensors]`` (its noise, quantization, delay and sample period the case's own)."""
     from .plant import history_samples
-    from .sim import compiled_plant
 
-    if not compiled_plant(config):
-        return None
     s, c, a = config.sim, config.controller, config.actuator
     vehicle = config.vehicle.type if config.vehicle is not None else "quarter_car"
     from .config import CORNERS
@@ -336,7 +332,7 @@ class SimulationPack:
 
         kern = sim_module._CompiledChunks.kernel(s) if s.compiled else None
         call = None
-        if kern is None and s.compilable and NUMBA.enabled:  # a Python controller: called from the loop
+        if kern is None and NUMBA.enabled:  # a Python controller: called from the loop
             call = sim_module.PythonCall(s)
             kern = call.kernel
         if kern is None:

@@ -26,9 +26,9 @@ per-corner T-S FNN or hinf; tsfnn._numba's ``Corners``), the corners' states sum
 Events are handled outside the step loop: faults in ``run_chunk`` between inner chunks (a chunk ends at each fault
 row), progress between the chunks of ``run``. The inner loop (steps 2-4) has two implementations, chosen once per
 run: Python (:class:`_PythonChunks`), and, when the controller's ``compute`` is a compiled kernel (the T-S FNN's
-grid, ``hinf``'s linear law, the Gymnasium environment's held action: ``compiled_kernel()``), on any plant
-(:func:`compiled_plant`: the ideal plant, MuJoCo's lag, dead time, contact tire and bump stops, their forces logged
-as 4' says, the measured path, 3', and the rate limit, 3''), the same loop compiled whole with MuJoCo's ``mj_step``
+grid, ``hinf``'s linear law, the Gymnasium environment's held action: ``compiled_kernel()``), on any plant (the
+ideal plant, MuJoCo's lag, dead time, contact tire and bump stops, their forces logged as 4' says, the measured
+path, 3', and the rate limit, 3''), the same loop compiled whole with MuJoCo's ``mj_step``
 (:func:`tsfnn._numba.closed_loop`): the same steps in the same order on the same memory, bit for bit the Python
 rows (tests/test_fastloop.py); the T-S FNN's paper run about 1.5x the bare physics loop instead of 1.9x
 (benchmarks/closed_loop.py), hinf's about 1.0x instead of 1.85x.
@@ -237,8 +237,7 @@ class Simulation:
         self._logs = _Logs(n, len(self.signal_names), plant)
         self.ideal = ideal = ideal_plant(config)
         self._sensing = _Sensing(self) if config.sensors.active else None
-        self.compilable = compiled_plant(config)  #: the compiled loop and packs take its plant (tsfnn.pack)
-        self._impl = _CompiledChunks.for_simulation(self) if self.compilable else None
+        self._impl = _CompiledChunks.for_simulation(self)
         if self._impl is None:
             self._impl = _PythonChunks(self, ideal)
         self._wall_s = _time.perf_counter() - t0 - (_compile_time() - compile0)
@@ -451,16 +450,6 @@ def ideal_plant(config: ExperimentConfig) -> bool:
         and config.tire.model == "tendon"
         and not config.suspension.limited
     )
-
-
-def compiled_plant(config: ExperimentConfig) -> bool:
-    """Whether the compiled loop (and a pack, :mod:`tsfnn.pack`) runs the experiment's plant: the ideal one, or a
-    non-ideal one whose non-idealities MuJoCo itself carries (``[actuator]`` time_constant and delay, the contact
-    and rolling tire, bump stops; ``[mismatch]`` is numbers) or the loop carries itself (``[actuator] rate_limit``
-    and its per-axle overrides, 3''; ``[sensors]``, the measured path, 3'): every plant tsfnn builds. Whether a run
-    is compiled is then its controller's (a compiled kernel; in a pack, a Python controller is called from the
-    loop)."""
-    return True
 
 
 def passive_passes_limit(config: ExperimentConfig, time_s: float, margin_s: float = 0.5) -> float | None:
@@ -839,7 +828,7 @@ class _PythonChunks:
 
 class _CompiledChunks:
     """Rows of the loop in tsfnn._numba's compiled loop (the same steps on the same memory, bit for bit the Python
-    rows; the plant ideal, or non-ideal: :func:`compiled_plant`, the measured path as 3' says, the rate limit slewed
+    rows; the plant ideal, or non-ideal: the measured path as 3' says, the rate limit slewed
     as 3'' says, its forces logged from the sensors the Python loop reads, 4'), offered when the controller's
     ``compute`` is a compiled kernel itself (its ``compiled_kernel()`` returns the kernel's arrays, of any kind that
     :func:`tsfnn._numba.control_step` knows).

@@ -116,8 +116,8 @@ def packed_tasks(cases, pack: int, min_rows: int = 0) -> list[list]:
     """The tasks of ``cases``: packs of up to ``pack`` cases that can share one MuJoCo model
     (:func:`tsfnn.pack.pack_key`: the same vehicle, plant structure, time step, control period, duration and
     controller type; with a contact tire at most :func:`tsfnn.pack.pack_capacity`), in the order of their first
-    case; a case that can share none is a task of its own, and so is every case of a pack that would step fewer
-    than ``min_rows`` case-rows in all (its set-up would cost more than it saves: :data:`tsfnn.pack.PACK_MIN_ROWS`)."""
+    case; every case of a pack that would step fewer than ``min_rows`` case-rows in all is a task of its own (its
+    set-up would cost more than it saves: :data:`tsfnn.pack.PACK_MIN_ROWS`)."""
     from ..pack import pack_capacity, pack_key
 
     if pack <= 1:
@@ -126,9 +126,6 @@ def packed_tasks(cases, pack: int, min_rows: int = 0) -> list[list]:
     tasks: list[list] = []
     for c in cases:
         key = pack_key(c.config)
-        if key is None:
-            tasks.append([c])
-            continue
         task = open_.get(key)
         capacity = pack_capacity(c.config)  # the contact tire: MuJoCo's contact bits
         if task is None or len(task) >= (pack if capacity is None else min(pack, capacity)):
