@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_vehicle_fidelity import FORCES, Forces  # a constant force of its own at each corner (N)
+from test_vehicle_fidelity import FORCES, KINDS, Forces, experiment  # the vehicles' closed-form set-up
 
 from tsfnn.config import (
     CORNERS,
@@ -20,7 +20,6 @@ from tsfnn.config import (
     SuspensionConfig,
     axle_of,
     dumps_toml,
-    experiment_from_mapping,
     load_experiment,
     to_mapping,
 )
@@ -28,20 +27,6 @@ from tsfnn.sim import ideal_plant, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 DT = 0.0005  # s, the default sim.dt
-N_STATE = {"half_car": 8, "full_car": 14}
-KINDS = tuple(N_STATE)
-
-
-def experiment(kind: str, **sections):
-    """At rest on a flat road, a constant 1000 N at every corner, 0.2 s."""
-    data = {
-        "vehicle": {"type": kind},
-        "controller": {"type": "constant", "force": 1000.0},
-        "road": {"type": "flat"},
-        "sim": {"duration": 0.2, "initial_state": [0.0] * N_STATE[kind]},
-    }
-    data.update(sections)
-    return experiment_from_mapping(data)
 
 
 def front(c: str) -> bool:

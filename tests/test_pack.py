@@ -329,6 +329,19 @@ def _runs_of(tmp_path):
     return counts
 
 
+def _packed_rows_as_alone(tmp_path, sweep) -> dict:
+    """Run ``sweep`` in packs of 4 and each case alone; every row is the same but ``wall_s``. The packed rows."""
+    packed, alone = tmp_path / "packed", tmp_path / "alone"
+    run_batch(sweep, packed, workers=1, pack=4, progress=False)
+    run_batch(sweep, alone, workers=1, pack=1, progress=False)
+    a, b = _rows_of(packed), _rows_of(alone)
+    for name in a:
+        ra = {k: v for k, v in a[name].items() if k != "wall_s"}
+        rb = {k: v for k, v in b[name].items() if k != "wall_s"}
+        assert ra == rb, name
+    return a
+
+
 def _rows_of(out):
     return {r["name"]: r for r in pq.read_table(out / "results.parquet").to_pylist()}
 
@@ -345,15 +358,8 @@ def test_a_batch_in_packs_gives_every_case_the_row_it_has_alone(tmp_path):
 
     assert [len(t) for t in packed_tasks(sweep.cases, 4, PACK_MIN_ROWS)] == [1] * 6
     assert [len(t) for t in packed_tasks(sweep.cases, 4, 4 * 800)] == [4, 1, 1]
-    packed, alone = tmp_path / "packed", tmp_path / "alone"
-    run_batch(sweep, packed, workers=1, pack=4, progress=False)
-    run_batch(sweep, alone, workers=1, pack=1, progress=False)
-    a, b = _rows_of(packed), _rows_of(alone)
+    a = _packed_rows_as_alone(tmp_path, sweep)
     assert a["diverges"]["status"] == "diverged" and a["c4"]["status"] == "ok"
-    for name in a:
-        ra = {k: v for k, v in a[name].items() if k != "wall_s"}
-        rb = {k: v for k, v in b[name].items() if k != "wall_s"}
-        assert ra == rb, name
     assert _runs_of(tmp_path) == {t: 2 for t, _, _ in cases}  # once packed, once alone
 
 
@@ -580,12 +586,5 @@ def test_a_non_ideal_batch_in_packs_gives_every_case_the_row_it_has_alone(tmp_pa
     cases += [(f"slewed{i}", "none", nonideal + f'"actuator.rate_limit" = {r}\n') for i, r in enumerate((1e5, 4e4))]
     sweep = _packed_sweep(tmp_path, cases)
     assert [len(t) for t in packed_tasks(sweep.cases, 4)] == [4, 1, 1, 2]  # the slewed: a structure of their own
-    packed, alone = tmp_path / "packed", tmp_path / "alone"
-    run_batch(sweep, packed, workers=1, pack=4, progress=False)
-    run_batch(sweep, alone, workers=1, pack=1, progress=False)
-    a, b = _rows_of(packed), _rows_of(alone)
+    a = _packed_rows_as_alone(tmp_path, sweep)
     assert a["diverges"]["status"] == "diverged" and a["rolling"]["status"] == "ok"
-    for name in a:
-        ra = {k: v for k, v in a[name].items() if k != "wall_s"}
-        rb = {k: v for k, v in b[name].items() if k != "wall_s"}
-        assert ra == rb, name

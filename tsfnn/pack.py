@@ -259,8 +259,10 @@ def pack_capacity(config) -> int | None:
     with a contact or rolling tire (31 quarter cars, 15 half cars, 7 full cars), else None (no limit)."""
     if config.tire.model not in ("contact", "rolling"):
         return None
+    from .config import CORNERS
+
     vehicle = config.vehicle.type if config.vehicle is not None else "quarter_car"
-    return CONTACT_BITS // {"quarter_car": 1, "half_car": 2, "full_car": 4}[vehicle]
+    return CONTACT_BITS // len(CORNERS.get(vehicle, ("",)))  # a contact bit per wheel
 
 
 class SimulationPack:

@@ -555,6 +555,17 @@ class _Logs:
         return np.empty(n) if n_corners == 1 else np.empty((n_corners, n)).T
 
 
+def _slews(sim: Simulation) -> list[float] | None:
+    """The rate limit's slew per actuator (3''): the most its ctrl moves in one physics step (N; each corner's
+    axle's rate_limit dt, inf where its axle has none: v - s > inf never holds, ctrl = u exactly); None without a
+    rate limit."""
+    rates = [sim.config.actuator.at_corner(c).rate_limit for c in sim.plant.corner_names]
+    if all(r is None for r in rates):
+        return None
+    dt = sim.config.sim.dt
+    return [r * dt if r is not None else math.inf for r in rates]
+
+
 class _Sensing:
     """The measured path of a run with ``[sensors]`` (3'), what both loops read and fill: ``ps`` rows per sample,
     ``noise`` (n_samples, n_x) drawn once per run, ``quant`` per state (0: none), ``samples`` (n_samples, n_x) as
@@ -577,6 +588,15 @@ class _Sensing:
         self.meas = meas = np.empty((n_x, n)).T
         for i, c in enumerate(measured_columns(plant.TYPE)):
             sim._logs.extra[c] = meas[:, i]
+        self.quantized = bool(np.any(self.quant > 0))
+        self.q_safe = np.where(self.quant > 0, self.quant, 1.0)
+
+    def take(self, j: int, x: np.ndarray) -> None:
+        """Sample j of the state ``x`` (3'): x + its noise, quantized per state where a resolution is set."""
+        v = x + self.noise[j]
+        if self.quantized:
+            v = np.where(self.quant > 0, np.round(v / self.q_safe) * self.q_safe, v)
+        self.samples[j] = v
 
     @property
     def logs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -592,7 +612,7 @@ class _PythonChunks:
     """
 
     def __init__(self, sim: Simulation, ideal: bool):
-        cfg, plant, dt = sim.config, sim.plant, sim.config.sim.dt
+        cfg, plant = sim.config, sim.plant
         self.sim = sim
         self.ideal = ideal
         self.compute = sim.controller.compute
@@ -619,21 +639,15 @@ class _PythonChunks:
         # MuJoCo's warning counter, bound once: building the view costs about as much as the rest of a short chunk
         self.badqacc = plant.data.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)]
         # the non-ideal plant (module docstring, 3', 3'', 4')
-        act, sen = cfg.actuator, cfg.sensors
-        if self.single:
-            self.rate = act.rate_limit is not None
-            self.slew = act.rate_limit * dt if self.rate else 0.0  # N per physics step
-        else:  # each actuator its axle's; inf where unlimited (v - s > inf never holds: ctrl = u exactly)
-            rates = [act.at_corner(c).rate_limit for c in plant.corner_names]
-            self.rate = any(r is not None for r in rates)
-            self.slew = [r * dt if r is not None else math.inf for r in rates]  # N per physics step
+        sen = cfg.sensors
+        slews = _slews(sim)
+        self.rate = slews is not None
+        self.slew = (slews or [0.0])[0] if self.single else slews  # N per physics step, per actuator
         self.slewed = 0.0 if self.single else [0.0] * n_act  # ctrl_{k-1} per actuator: the actuators start at rest
         self.sensing = sen.active
         if self.sensing:
             s = sim._sensing  # the run's noise, samples, seen and measured columns (_Sensing)
-            self.ps, self.noise, self.quant, self.samples, self.seen, self.meas = s.ps, s.noise, s.quant, *s.logs
-            self.quantized = bool(np.any(self.quant > 0))
-            self.q_safe = np.where(self.quant > 0, self.quant, 1.0)
+            self.ps, self.take, self.samples, self.seen, self.meas = s.ps, s.take, *s.logs
             self.taken = -1  # the last sample taken
             # the quarter car reads its jointpos/jointvel sensors; a vehicle its state (qpos, qvel) itself
             self.sadr = np.array(plant.state_sensor_adr) if self.single else None
@@ -650,14 +664,11 @@ class _PythonChunks:
         plant = self.sim.plant
         model, data = plant.model, plant.data
         if self.sadr is None:  # a vehicle: x_k is its qpos, qvel
-            v = plant.state() + self.noise[j]
+            self.take(j, plant.state())
         else:
             mujoco.mj_sensorPos(model, data)  # jointpos, jointvel read x_k now (sensordata is otherwise a step old)
             mujoco.mj_sensorVel(model, data)
-            v = data.sensordata[self.sadr] + self.noise[j]
-        if self.quantized:
-            v = np.where(self.quant > 0, np.round(v / self.q_safe) * self.q_safe, v)
-        self.samples[j] = v
+            self.take(j, data.sensordata[self.sadr])
         self.taken = j
 
     def observation(self, k: int) -> np.ndarray:
@@ -919,10 +930,6 @@ class _CompiledChunks:
 
         rows = lambda a: a.reshape(len(a), -1)  # noqa: E731 (the quarter car's (n,) columns as (n, 1) views)
         n_c = len(sim.plant.corner_names)
-        # the rate limit's slew per actuator (N per physics step; _PythonChunks' numbers), none without a rate limit
-        rates = [sim.config.actuator.at_corner(c).rate_limit for c in sim.plant.corner_names]
-        dt = sim.config.sim.dt
-        slew = [r * dt if r is not None else math.inf for r in rates] if any(r is not None for r in rates) else []
         stand_in = lambda a: rows(a if a is not None else _Logs.corners(2, n_c))  # noqa: E731 (of the same type)
         return _numba.Logs(
             sim.t,
@@ -938,7 +945,7 @@ class _CompiledChunks:
             min(sim.every, sim.n_rows + 1),  # a control period past the run's end: row 0 alone (and int64 holds it)
             float(sim.plant.config.u_max),
             float(sim.config.sim.divergence_limit),
-            np.array(slew, dtype=np.float64),
+            np.array(_slews(sim) or [], dtype=np.float64),  # none without a rate limit
             *_CompiledChunks.sensing_of(sim),
         )
 
@@ -965,9 +972,7 @@ class _CompiledChunks:
             return self.state(k, case)
         n = self.sims[case].n_rows
         if k % s.ps == 0 and k < n:
-            v = self.x_reached[case] + s.noise[k // s.ps]
-            q_safe = np.where(s.quant > 0, s.quant, 1.0)
-            s.samples[k // s.ps] = np.where(s.quant > 0, np.round(v / q_safe) * q_safe, v)
+            s.take(k // s.ps, self.x_reached[case])
         return s.samples[s.seen[min(k, n - 1)]].copy()
 
     def run(self, k0: int, k1: int) -> tuple[int, Divergence | None]:
