@@ -1,5 +1,5 @@
 <!--
-  The full car (7 degrees of freedom: heave, pitch, roll and four wheels) of tsfnn, issue 17.
+  The full car (7 degrees of freedom: heave, pitch, roll and four wheels) of tsfnn.
 
   Every joint is a child of the world or of the chassis at its centre of gravity (CG), and qpos = 0 is the static
   equilibrium under gravity (tsfnn.vehicles sets the spring rest lengths), as in models/quarter_car.xml:

@@ -1,5 +1,5 @@
 <!--
-  The half car (4 degrees of freedom: heave, pitch and two wheels) of tsfnn, issue 17.
+  The half car (4 degrees of freedom: heave, pitch and two wheels) of tsfnn.
 
   Every joint is a child of the world or of the chassis at its centre of gravity (CG), and qpos = 0 is the static
   equilibrium under gravity (tsfnn.vehicles sets the spring rest lengths), as in models/quarter_car.xml:

@@ -12,7 +12,7 @@
     tire        L_t = z_u - z_r   stiffness K_t, damping C_t
   The motor on the suspension tendon pushes the chassis up and the wheel down with the force u of eq. (1).
 
-  Non-ideal plant (issue 9, docs/fidelity.md), each off here and switched on by tsfnn.plant through mujoco.MjSpec
+  Non-ideal plant (docs/fidelity.md), each off here and switched on by tsfnn.plant through mujoco.MjSpec
   before compiling: a first-order actuator lag (the motor becomes a `general` actuator with dyntype="filter"), an
   actuator dead time (MuJoCo's actuator `delay` history buffer), a unilateral contact tire (the collision geoms of
   class "collision" get contype/conaffinity 1 and the tire tendon loses its spring and damper) and bump stops

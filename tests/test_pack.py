@@ -352,12 +352,13 @@ def test_a_batch_in_packs_gives_every_case_the_row_it_has_alone(tmp_path):
              for i in range(5)]  # fmt: skip
     cases.append(("diverges", "none", '"sim.divergence_limit" = 0.021\n'))
     sweep = _packed_sweep(tmp_path, cases)
-    assert [len(t) for t in packed_tasks(sweep.cases, 4)] == [4, 2]
+    assert [len(t) for t in packed_tasks(sweep.cases, 4)] == [3, 3]  # as few packs as 4 allows, even
     # by default only packs long enough to pay their set-up: these 0.4 s cases (800 rows) would run alone
     from tsfnn.pack import PACK_MIN_ROWS
 
     assert [len(t) for t in packed_tasks(sweep.cases, 4, PACK_MIN_ROWS)] == [1] * 6
-    assert [len(t) for t in packed_tasks(sweep.cases, 4, 4 * 800)] == [4, 1, 1]
+    assert [len(t) for t in packed_tasks(sweep.cases, 4, 3 * 800)] == [3, 3]
+    assert [len(t) for t in packed_tasks(sweep.cases, 4, 3 * 800 + 1)] == [1] * 6
     a = _packed_rows_as_alone(tmp_path, sweep)
     assert a["diverges"]["status"] == "diverged" and a["c4"]["status"] == "ok"
     assert _runs_of(tmp_path) == {t: 2 for t, _, _ in cases}  # once packed, once alone
@@ -558,6 +559,26 @@ def test_a_pack_gives_each_case_its_own_contact_bits_up_to_31():
     pack_models(MODEL_PATH, [lag.model] * 40)  # no contacts: no limit (the file's actuator: only names are checked)
 
 
+def test_the_batch_splits_a_models_cases_into_even_packs_a_whole_number_a_worker():
+    from types import SimpleNamespace
+
+    case = SimpleNamespace(config=load_experiment("experiments/paper.toml", ["sim.duration=0.2"]))
+    other = SimpleNamespace(config=load_experiment("experiments/paper.toml", ["sim.duration=0.3"]))
+
+    def sizes(n, pack, workers, more=()):
+        return [len(t) for t in packed_tasks([case] * n + list(more), pack, 0, workers)]
+
+    assert sizes(24, 16, 1) == [12, 12]  # not 16 + 8
+    assert sizes(24, 16, 2) == [12, 12]
+    assert sizes(40, 16, 2) == [10] * 4  # not 16, 16, 8: four packs, two a worker
+    assert sizes(100, 16, 2) == [12, 13] * 4  # seven packs of 16 would do: eight, four a worker
+    assert sizes(3, 16, 2) == [1, 2]  # no worker idle
+    assert sizes(5, 1, 2) == [1] * 5
+    # each model's cases are split on their own, in the order of their first case
+    tasks = packed_tasks([case, other] * 10, 16, 0, 2)
+    assert [(len(t), t[0] is other) for t in tasks] == [(10, False), (10, True)]
+
+
 def test_the_batch_splits_the_contact_tire_at_the_contact_bits():
     from types import SimpleNamespace
 
@@ -568,7 +589,7 @@ def test_the_batch_splits_the_contact_tire_at_the_contact_bits():
     assert (pack_capacity(full), pack_capacity(quarter)) == (7, 31)
     assert pack_capacity(load_experiment("experiments/paper.toml", ["sim.duration=0.2"])) is None
     cases = [SimpleNamespace(config=quarter) for _ in range(40)]
-    assert [len(t) for t in packed_tasks(cases, 64)] == [31, 9]
+    assert [len(t) for t in packed_tasks(cases, 64)] == [20, 20]  # two packs at 31 at most, even
     assert pack_key(full) is not None  # a vehicle's contact tire packs, 8 full cars at most
 
 
@@ -585,6 +606,6 @@ def test_a_non_ideal_batch_in_packs_gives_every_case_the_row_it_has_alone(tmp_pa
     cases.append(("sensed", "none", nonideal + '"sensors.delay" = 0.002\n'))  # a structure of its own
     cases += [(f"slewed{i}", "none", nonideal + f'"actuator.rate_limit" = {r}\n') for i, r in enumerate((1e5, 4e4))]
     sweep = _packed_sweep(tmp_path, cases)
-    assert [len(t) for t in packed_tasks(sweep.cases, 4)] == [4, 1, 1, 2]  # the slewed: a structure of their own
+    assert [len(t) for t in packed_tasks(sweep.cases, 4)] == [2, 3, 1, 2]  # the slewed: a structure of their own
     a = _packed_rows_as_alone(tmp_path, sweep)
     assert a["diverges"]["status"] == "diverged" and a["rolling"]["status"] == "ok"

@@ -112,30 +112,34 @@ class _Worker:
         self.conn.close()
 
 
-def packed_tasks(cases, pack: int, min_rows: int = 0) -> list[list]:
+def packed_tasks(cases, pack: int, min_rows: int = 0, workers: int = 1) -> list[list]:
     """The tasks of ``cases``: packs of up to ``pack`` cases that can share one MuJoCo model
     (:func:`tsfnn.pack.pack_key`: the same vehicle, plant structure, time step, control period, duration and
     controller type; with a contact tire at most :func:`tsfnn.pack.pack_capacity`), in the order of their first
     case; every case of a pack that would step fewer than ``min_rows`` case-rows in all is a task of its own (its
-    set-up would cost more than it saves: :data:`tsfnn.pack.PACK_MIN_ROWS`)."""
+    set-up would cost more than it saves: :data:`tsfnn.pack.PACK_MIN_ROWS`).
+
+    The cases of one model are split into as few packs as ``pack`` allows, rounded up to a whole number of packs a
+    worker (``workers``), and of even sizes (differing by one at most): 24 cases on 2 workers are two packs of 12,
+    40 are four of 10 (not 16, 16 and 8, which leave one worker 8 cases idle at the end)."""
     from ..pack import pack_capacity, pack_key
 
     if pack <= 1:
         return [[c] for c in cases]
-    open_: dict[tuple, list] = {}
-    tasks: list[list] = []
+    pack = min(pack, max(1, -(-len(cases) // workers)))  # no worker left idle
+    groups: dict[tuple, list] = {}
     for c in cases:
-        key = pack_key(c.config)
-        task = open_.get(key)
-        capacity = pack_capacity(c.config)  # the contact tire: MuJoCo's contact bits
-        if task is None or len(task) >= (pack if capacity is None else min(pack, capacity)):
-            task = open_[key] = []
-            tasks.append(task)
-        task.append(c)
+        groups.setdefault(pack_key(c.config), []).append(c)
     out: list[list] = []
-    for task in tasks:
-        rows = sum(c.config.sim.n_steps for c in task)
-        out.extend([task] if len(task) == 1 or rows >= min_rows else [[c] for c in task])
+    for group in groups.values():
+        capacity = pack_capacity(group[0].config)  # the contact tire: MuJoCo's contact bits
+        size = pack if capacity is None else min(pack, capacity)
+        n = -(-len(group) // size)
+        if n > 1 and n % workers:
+            n = min(len(group), -(-n // workers) * workers)
+        for task in (group[i * len(group) // n : (i + 1) * len(group) // n] for i in range(n)):
+            rows = sum(c.config.sim.n_steps for c in task)
+            out.extend([task] if len(task) == 1 or rows >= min_rows else [[c] for c in task])
     return out
 
 

@@ -412,7 +412,7 @@ class _BatchFolder:
         interrupted = False
         n_workers = plan.workers or (os.cpu_count() or 1)
         size, min_rows = (DEFAULT_PACK, PACK_MIN_ROWS) if plan.pack is None else (plan.pack, 0)
-        tasks = packed_tasks(todo, min(size, max(1, -(-len(todo) // n_workers))), min_rows)  # no worker left idle
+        tasks = packed_tasks(todo, size, min_rows, n_workers)
         try:
             with signals_as_interrupts(sigterm=True):  # SIGTERM (a scheduler, ``kill``) stops it as Ctrl-C does
                 if tasks and plan.engine == "local":
