@@ -178,13 +178,22 @@ def test_mpc_is_analysed_by_its_unconstrained_gain():
 # --------------------------------------------------------------------------------------------- per corner on a vehicle
 
 
-def _vehicle_config(kind: str, controller: str, **extra):
+def _vehicle_config(kind: str, controller: str, faults=(), **extra):
     from tsfnn.config import experiment_from_mapping
 
     n = {"half_car": 8, "full_car": 14}[kind]
     return experiment_from_mapping(
-        {"vehicle": {"type": kind}, "controller": {"type": controller, **extra}, "sim": {"initial_state": [0.0] * n}}
+        {
+            "vehicle": {"type": kind},
+            "controller": {"type": controller, **extra},
+            "sim": {"initial_state": [0.0] * n},
+            "faults": list(faults),
+        }
     )
+
+
+#: K_a and K_t x50 at 10.05 s: at the front (the half car's f, the full car's fl and fr) or at every corner
+X50 = {"time": 10.05, "K_a_factor": 50.0, "K_t_factor": 50.0}
 
 
 def _sampled_per_corner_hinf_loop(config) -> np.ndarray:
@@ -229,8 +238,10 @@ def test_the_per_corner_hinf_is_unstable_in_roll_on_the_full_car():
     from tsfnn.analysis import per_corner_instability
 
     config = _vehicle_config("full_car", "hinf")
-    pole, mode = per_corner_instability(config)
-    assert mode == "roll" and pole == pytest.approx(1.51, abs=0.01)
+    (unstable,) = per_corner_instability(config)
+    assert unstable.plant == "on the nominal full_car" and unstable.t_s is None
+    pole = unstable.max_real_1ps
+    assert unstable.mode == "roll" and pole == pytest.approx(1.51, abs=0.01)
     ev = np.linalg.eigvals(_sampled_per_corner_hinf_loop(config))
     sampled = np.log(ev[np.argmax(np.abs(ev))].astype(complex)) / config.sim.control_period
     assert abs(sampled.imag) < 1e-9 and sampled.real == pytest.approx(pole, rel=0.01)
@@ -249,10 +260,68 @@ def test_the_per_corner_hinf_is_unstable_in_roll_on_the_full_car():
 def test_stable_or_not_per_corner_loops_have_no_instability(kind, controller, extra):
     from tsfnn.analysis import per_corner_instability
 
-    assert per_corner_instability(_vehicle_config(kind, controller, **extra)) is None
+    assert per_corner_instability(_vehicle_config(kind, controller, **extra)) == []
 
 
-def test_tsfnn_run_warns_of_a_per_corner_design_unstable_on_the_car(tmp_path, capsys):
+def _stiff_vehicle_pole(config, axles) -> float:
+    """The largest real part of the nominal per-corner designs closed on a vehicle built with K_a and K_t x50 at
+    ``axles`` in its ``[vehicle]`` (no fault): the plant a fault leaves, written down directly."""
+    import dataclasses
+
+    from tsfnn.vehicles import FullCar, HalfCar, design_plant
+
+    v = config.vehicle
+    stiff = dataclasses.replace(
+        v, **{f"{k}_{axle}": 50.0 * getattr(v, f"{k}_{axle}") for k in ("K_a", "K_t") for axle in axles}
+    )
+    car = {"half_car": HalfCar, "full_car": FullCar}[v.type](stiff, config.sim)
+    make = analysis.LINEAR[config.controller.TYPE]
+    lins = [make(config.controller, p, config.sim.control_period) for p in design_plant(config).corner_plants()]
+    return float(np.linalg.eigvals(analysis.per_corner_closed_loop(car, lins)).real.max())
+
+
+def test_a_per_corner_design_unstable_only_after_the_fault_is_found_there():
+    # The half car's per-corner H-infinity is stable on the nominal half car and unstable once the front springs are
+    # x50 (the half_car.toml scenario): the faulted plant's pole is that of a half car built with those springs.
+    config = _vehicle_config("half_car", "hinf", faults=[{**X50, "corner": "f"}])
+    nominal, faulted = analysis.per_corner_poles(config)
+    assert nominal.plant == "on the nominal half_car" and nominal.max_real_1ps == pytest.approx(-0.474, abs=1e-3)
+    assert faulted.plant == "after the fault at t = 10.05 s" and faulted.t_s == 10.05
+    assert faulted.max_real_1ps == pytest.approx(_stiff_vehicle_pole(config, ["front"]), abs=1e-9)
+    assert faulted.max_real_1ps == pytest.approx(0.731, abs=1e-3)
+    assert analysis.per_corner_instability(config) == [faulted]
+    # a fault past the end of the run is never applied: nothing to judge after it
+    late = _vehicle_config("half_car", "hinf", faults=[{**X50, "corner": "f", "time": 20.0}])
+    assert [p.plant for p in analysis.per_corner_poles(late)] == ["on the nominal half_car"]
+
+
+def test_each_fault_set_is_judged_on_the_vehicle_it_leaves():
+    # Two faults: every corner's springs x50 at 10.05 s, then x1 (no change) at 12 s; each judged on the vehicle
+    # with every fault up to it applied, the full car's built directly with its springs x50 the reference.
+    config = _vehicle_config(
+        "full_car", "lqr", faults=[X50, {**X50, "time": 12.0, "K_a_factor": 1.0, "K_t_factor": 1.0}]
+    )
+    nominal, first, second = analysis.per_corner_poles(config)
+    assert [first.plant, second.plant] == ["after the fault at t = 10.05 s", "after the fault at t = 12 s"]
+    assert (
+        first.max_real_1ps
+        == second.max_real_1ps
+        == pytest.approx(_stiff_vehicle_pole(config, ["front", "rear"]), abs=1e-9)
+    )
+    assert nominal.max_real_1ps < 0 and first.max_real_1ps != pytest.approx(nominal.max_real_1ps, abs=1e-3)
+
+
+@pytest.mark.parametrize(
+    "sets,poles",
+    [
+        ([], "+1.51 1/s (roll) on the nominal full_car"),  # the fault at 10.05 s is past the run's end: not judged
+        (
+            ["faults.0.time=0.0"],
+            "+1.51 1/s (roll) on the nominal full_car, +1.78 1/s (roll) after the fault at t = 0 s",
+        ),
+    ],
+)
+def test_tsfnn_run_warns_of_a_per_corner_design_unstable_on_the_car(tmp_path, capsys, sets, poles):
     from tsfnn.cli import main
 
     args = [
@@ -264,12 +333,12 @@ def test_tsfnn_run_warns_of_a_per_corner_design_unstable_on_the_car(tmp_path, ca
         "--no-figures",
     ]
     args += ["--quiet", "--set", 'controller={type="hinf"}', "--set", "sim.duration=0.01"]
-    assert main(args) == 0
-    err = capsys.readouterr().err
-    assert (
-        "controller.type = hinf, designed on each corner's quarter car, is unstable on the full_car's linear model: "
-        'a closed-loop pole at +1.51 1/s (roll); controller.design = "vehicle" designs it on the whole vehicle'
-    ) in err
+    assert main(args + [a for s in sets for a in ("--set", s)]) == 0
+    lines = [line for line in capsys.readouterr().err.splitlines() if "designed on each corner" in line]
+    assert lines == [
+        "tsfnn: warning: controller.type = hinf, designed on each corner's quarter car, is unstable on the full_car's "
+        f'linear model: a closed-loop pole at {poles}; controller.design = "vehicle" designs it on the whole vehicle'
+    ]
 
 
 def test_a_vehicles_divergence_hint_names_the_unstable_per_corner_loop():
@@ -280,7 +349,10 @@ def test_a_vehicles_divergence_hint_names_the_unstable_per_corner_loop():
     hint = vehicle_hint(make_plant(config), config, passive_at=lambda: None)  # the passive car stays inside
     assert hint.endswith(
         "so not the integrator; the controller, designed on each corner's quarter car, is unstable on the "
-        "full_car's linear model (a closed-loop pole at +1.51 1/s, roll)"
+        "full_car's linear model: a closed-loop pole at +1.51 1/s (roll) on the nominal full_car"
     )
+    config = _vehicle_config("half_car", "hinf", faults=[{**X50, "corner": "f"}])  # unstable after the fault only
+    hint = vehicle_hint(make_plant(config), config, passive_at=lambda: None)
+    assert hint.endswith("linear model: a closed-loop pole at +0.731 1/s (heave) after the fault at t = 10.05 s")
     config = _vehicle_config("full_car", "lqr")
     assert "check the controller's gains" in vehicle_hint(make_plant(config), config, passive_at=lambda: None)

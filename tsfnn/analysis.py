@@ -60,6 +60,8 @@ __all__ = [
     "frequency_curves",
     "frequency_table",
     "per_corner_closed_loop",
+    "PlantPole",
+    "per_corner_poles",
     "per_corner_instability",
 ]
 
@@ -230,25 +232,67 @@ def _mode_name(car, vector: np.ndarray) -> str:
     return {"z": "heave", "theta": "pitch", "phi": "roll"}.get(name, f"wheel {name.removeprefix('z_u_')}")
 
 
-def per_corner_instability(config) -> tuple[float, str] | None:
-    """(the largest real part, 1/s, and the mode it moves) when the half or full car's controller, each corner's
-    quarter-car design (``controller.design = "corner"``, a type of :data:`LINEAR`), is unstable on the nominal
-    vehicle's linear model; None when it is stable, or not such a controller (a quarter car, a whole-vehicle design,
-    a nonlinear law). A law stable on every corner's quarter car may not be on the car: the body's roll and pitch
-    inertia at a corner are not the corner's share of the sprung mass each design assumes."""
+@dataclass(frozen=True)
+class PlantPole:
+    """The least stable closed-loop pole of a per-corner design on one plant state of a run (:func:`per_corner_poles`).
+
+    ``plant``: which, "on the nominal full_car" or "after the fault at t = 10.05 s" (the vehicle as that fault and
+    the ones before it leave it); ``t_s``: the fault's time (s), None for the nominal vehicle; ``max_real_1ps``: the
+    largest real part of the closed loop's eigenvalues (1/s); ``mode``: what its mode moves most (heave, pitch, roll
+    or a wheel)."""
+
+    plant: str
+    t_s: float | None
+    max_real_1ps: float
+    mode: str
+
+    @property
+    def unstable(self) -> bool:
+        return self.max_real_1ps > 0
+
+    def __str__(self) -> str:
+        return f"{self.max_real_1ps:+.3g} 1/s ({self.mode}) {self.plant}"
+
+
+def per_corner_poles(config) -> list[PlantPole]:
+    """The least stable pole of the half or full car's controller, each corner's quarter-car design
+    (``controller.design = "corner"``, a type of :data:`LINEAR`), closed on the nominal vehicle's linear model, then
+    on the vehicle as each set of the run's faults leaves it (the faults that take effect at one row, applied as the
+    run applies them: :func:`tsfnn.sim.fault_sets`, :func:`tsfnn.sim.apply_fault_set`; the laws stay the nominal
+    designs, as in the run). Empty when not such a controller (a quarter car, a whole-vehicle design, a nonlinear
+    law). A law stable on every corner's quarter car may not be on the car: the body's roll and pitch inertia at a
+    corner are not the corner's share of the sprung mass each design assumes; and a fault changes the plant under it.
+    """
     from .vehicle_interface import vehicle_type
-    from .vehicles import design_plant
 
     if vehicle_type(config) == "quarter_car" or getattr(config.controller, "design", "corner") != "corner":
-        return None
+        return []
     make = LINEAR.get(config.controller.TYPE)
     if make is None:
-        return None
+        return []
+    from .sim import apply_fault_set, fault_sets
+    from .vehicles import design_plant
+
     car = design_plant(config)
     lins = [make(config.controller, p, config.sim.control_period) for p in car.corner_plants()]
-    w, v = np.linalg.eig(per_corner_closed_loop(car, lins))
-    i = int(np.argmax(w.real))
-    return (float(w[i].real), _mode_name(car, v[:, i])) if w[i].real > 0 else None
+
+    def pole(plant: str, t_s: float | None) -> PlantPole:
+        w, v = np.linalg.eig(per_corner_closed_loop(car, lins))
+        i = int(np.argmax(w.real))
+        return PlantPole(plant, t_s, float(w[i].real), _mode_name(car, v[:, i]))
+
+    out = [pole(f"on the nominal {car.TYPE}", None)]
+    for _, faults in fault_sets(config):
+        apply_fault_set(car, faults)
+        t_s = faults[0].time
+        out.append(pole(f"after the fault{'s' if len(faults) > 1 else ''} at t = {t_s:g} s", t_s))
+    return out
+
+
+def per_corner_instability(config) -> list[PlantPole]:
+    """The plant states of :func:`per_corner_poles` on which the per-corner design is unstable (a pole with a
+    positive real part); empty when it is stable on every one, or is not such a controller."""
+    return [p for p in per_corner_poles(config) if p.unstable]
 
 
 def damping_ratios(ev: np.ndarray) -> np.ndarray:

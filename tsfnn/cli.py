@@ -212,20 +212,21 @@ def _cmd_run(args) -> int:
 
 
 def _warn_per_corner_instability(config) -> None:
-    """A half or full car's per-corner linear design unstable on the vehicle (tsfnn.analysis): a warning line."""
+    """A half or full car's per-corner linear design unstable on the vehicle, nominal or as a fault leaves it
+    (tsfnn.analysis.per_corner_instability): a warning line naming each such plant and its pole."""
     from .vehicle_interface import vehicle_type
 
     if vehicle_type(config) == "quarter_car":
         return  # (tsfnn.analysis is not imported for it: scipy.signal stays out of a quarter car's run)
     from .analysis import per_corner_instability
 
-    unstable = per_corner_instability(config)
+    unstable = per_corner_instability(config)  # on the nominal vehicle, and after each fault
     if unstable:
-        pole, mode = unstable
         whole = hasattr(config.controller, "design")  # the types that have a whole-vehicle design
         print(
             f"tsfnn: warning: controller.type = {config.controller.TYPE}, designed on each corner's quarter car, is "
-            f"unstable on the {config.vehicle.type}'s linear model: a closed-loop pole at {pole:+.3g} 1/s ({mode})"
+            f"unstable on the {config.vehicle.type}'s linear model: a closed-loop pole at "
+            + ", ".join(map(str, unstable))
             + ('; controller.design = "vehicle" designs it on the whole vehicle' if whole else ""),
             file=sys.stderr,
         )

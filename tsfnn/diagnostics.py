@@ -177,12 +177,12 @@ def vehicle_hint(plant, config, passive_at=None) -> str:
         return f"{where} is inside {integ}'s limit {limit:.3g}, so not the integrator; {plant_hint}"
     from .analysis import per_corner_instability
 
-    unstable = per_corner_instability(config)
-    if unstable is not None:
+    unstable = per_corner_instability(config)  # on the nominal vehicle, and after each fault
+    if unstable:
         return (
             f"{where} is inside {integ}'s limit {limit:.3g}, so not the integrator; the controller, designed on each "
-            f"corner's quarter car, is unstable on the {plant.TYPE}'s linear model (a closed-loop pole at "
-            f"{unstable[0]:+.3g} 1/s, {unstable[1]})"
+            f"corner's quarter car, is unstable on the {plant.TYPE}'s linear model: a closed-loop pole at "
+            + ", ".join(map(str, unstable))
         )
     return (
         f"{where} is inside {integ}'s limit {limit:.3g}, so not the integrator; check the controller's gains at "

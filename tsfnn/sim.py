@@ -114,6 +114,23 @@ def _raised(err: Exception, t: float, x, names) -> Divergence:
     return Divergence(t, tuple(float(v) for v in x), reason, hint=hint, state_names=names)
 
 
+def fault_sets(config) -> list[tuple[int, tuple]]:
+    """The faults a run of ``config`` applies: ``(row, faults)`` for each row at which some take effect (the first
+    row at or after their time, ``sim.first_row``), in row order; a fault at or after the last row never happens."""
+    sets: dict[int, list] = {}
+    for f in config.faults:  # in time order (ExperimentConfig.validate)
+        k = config.sim.first_row(f.time)
+        if k < config.sim.n_steps:
+            sets.setdefault(k, []).append(f)
+    return [(k, tuple(faults)) for k, faults in sets.items()]
+
+
+def apply_fault_set(plant, faults) -> None:
+    """Apply ``faults`` (``[[faults]]`` entries) to ``plant`` in order, each at its corners."""
+    for fault in faults:
+        plant.apply_fault(fault.factors, fault.corners(plant.corner_names))
+
+
 def fault_label(factors: dict[str, float], corner="all") -> str:
     changed = [f"{k} x{v:g}" for k, v in factors.items() if v != 1.0]
     where = "" if corner == "all" else " at " + (corner if isinstance(corner, str) else ", ".join(corner))
@@ -222,9 +239,7 @@ class Simulation:
         roads = [sample(c, t) for c in corners]  # (n,) the quarter car's, else (n, n_corners): column c wheel c's
         self.z_r = roads[0][0] if one_corner else np.column_stack([z for z, _ in roads])
         self.dz_r = roads[0][1] if one_corner else np.column_stack([dz for _, dz in roads])
-        # Fault k: the first physics step at or after its time.
-        faults = [(sim_cfg.first_row(f.time), f) for f in config.faults]
-        self._faults = [(k, f) for k, f in faults if k < n]
+        self._faults = fault_sets(config)  # (row, faults): the first physics step at or after their time
         self._next_fault = 0
         self.events = sorted(road.events() + [(f.time, fault_label(f.factors, f.corner)) for f in config.faults])
         # what begins after the last row never happened (a fault there is never applied, a feature never sampled)
@@ -283,10 +298,8 @@ class Simulation:
         faults, plant = self._faults, self.plant
         if not (self._next_fault < len(faults) and faults[self._next_fault][0] == k):
             return False
-        while self._next_fault < len(faults) and faults[self._next_fault][0] == k:
-            fault = faults[self._next_fault][1]
-            plant.apply_fault(fault.factors, fault.corners(plant.corner_names))
-            self._next_fault += 1
+        apply_fault_set(plant, faults[self._next_fault][1])
+        self._next_fault += 1
         self._coef_from.append((k, plant.coefficient_vector()))
         return True
 
