@@ -4,6 +4,7 @@
     python3 experiments/robustness.py --mismatch-table runs/mismatch      # (b) from experiments/sweep_mismatch.toml
     python3 experiments/robustness.py --seeds-table runs/compare_seeds    # docs/paper.md's comparison
     python3 experiments/robustness.py --vehicle                           # H-infinity on the half and full car
+    python3 experiments/robustness.py --per-corner-faults                 # per-corner loops, nominal and faulted
 
 (a) every linear controller's closed-loop eigenvalues on eq. (4) with K_a and K_t multiplied by 1 ... 100
 (``tsfnn.analysis.stability_table``): the smallest damping ratio, or the largest real part when unstable;
@@ -16,10 +17,16 @@ first 5 s are left out of the estimate. A measured curve is drawn only for a run
 and saturated (|u| = u_max) in less than 1 % of its rows; the table says which were left out and why.
 
 ``--vehicle``: H-infinity on the default half and full car (``[vehicle]``), per corner (each corner's quarter-car
-design, as tsfnn.controllers.base.PerCorner runs it) and on the whole vehicle (``design = "vehicle"``), each law
-closed on the vehicle's linear model (tsfnn.vehicles.vehicle_matrices): the largest real part of the closed loop's
-eigenvalues, and the largest factor on K_a and K_t (front-left corner alone, then every corner) up to which it stays
-stable (the first loss of stability on a grid of 2001 factors from 1 to 100, steps of 0.23 %).
+design, as tsfnn.controllers.base.PerCorner runs it: tsfnn.analysis.per_corner_closed_loop) and on the whole vehicle
+(``design = "vehicle"``), each law closed on the vehicle's linear model with its coefficients in force (the car's
+``apply_fault``): the largest real part of the closed loop's eigenvalues, and the largest factor on K_a and K_t
+(front-left corner alone, then every corner) up to which it stays stable (the first loss of stability on a grid of
+2001 factors from 1 to 100, steps of 0.23 %).
+
+``--per-corner-faults``: every linear controller (``tsfnn.analysis.LINEAR``) per corner on the half and full car
+scenarios with a fault (:data:`FAULT_SCENARIOS`): the largest real part of the closed loop on the nominal vehicle and
+on the vehicle the fault leaves, and the mode it moves (``tsfnn.analysis.per_corner_poles``, what ``tsfnn run``
+warns of).
 """
 
 from __future__ import annotations
@@ -226,18 +233,10 @@ def mismatch_table(out_dir) -> str:
     return "\n".join(out)
 
 
-def _vehicle_loop(car, law, factors: dict[str, float], corners) -> np.ndarray:
-    """The continuous closed loop of ``law`` (y = [sd_c..., ab_c...] -> fs_c in N) on ``car``'s linear model with the
-    ``corners``' coefficients multiplied by ``factors``: the state [x, law's state]."""
-    from tsfnn.plant import COEFFICIENTS
-    from tsfnn.vehicles import vehicle_matrices
-
-    coef = {k: np.array(car.nominal[k], dtype=float) for k in COEFFICIENTS}
-    for i, c in enumerate(car.corner_names):
-        if c in corners:
-            for k, f in factors.items():
-                coef[k][i] *= f
-    A, B, _ = vehicle_matrices(car.mass_diag, car.J_a, car.J_u, *(coef[k] for k in COEFFICIENTS))
+def _vehicle_loop(car, law) -> np.ndarray:
+    """The continuous closed loop of a whole-vehicle ``law`` (y = [sd_c..., ab_c...] -> fs_c in N) on ``car``'s
+    linear model with the coefficients in force: the state [x, law's state]."""
+    A, B, _ = car.linear_model()
     n, n_c = car.n_dof, len(car.corner_names)
     zero = np.zeros_like(car.J_a)
     Cy = np.vstack([np.hstack([car.J_a, zero]), car.J_s @ A[n:]])  # sd_c, ab_c = J_s ddq
@@ -246,17 +245,15 @@ def _vehicle_loop(car, law, factors: dict[str, float], corners) -> np.ndarray:
     return np.block([[A, B @ law.C], [law.B @ Cy, law.A + law.B @ Dy @ law.C]])
 
 
-def _per_corner_law(car, cfg):
-    """The corners' quarter-car laws side by side, inputs reordered to [sd_c..., ab_c...]."""
-    import control
+def _max_real(car, loop, factors: dict[str, float], corners) -> float:
+    """The largest real part (1/s) of ``loop(car)``'s eigenvalues with the ``corners``' coefficients the nominal ones
+    multiplied by ``factors`` (the car's own fault, from its nominal coefficients)."""
+    from tsfnn.plant import COEFFICIENTS
 
-    from tsfnn.controllers import hinf
-
-    laws = [hinf.design(cfg, p).controller for p in car.corner_plants()]
-    whole = control.append(*laws)  # inputs [sd_0, ab_0, sd_1, ab_1, ...]
-    n_c = len(laws)
-    order = [2 * i for i in range(n_c)] + [2 * i + 1 for i in range(n_c)]
-    return control.ss(whole.A, whole.B[:, order], whole.C, whole.D[:, order])
+    for i, c in enumerate(car.corner_names):
+        car.set_coefficients(c, **{k: float(car.nominal[k][i]) for k in COEFFICIENTS})
+    car.apply_fault(factors, corners)
+    return float(np.linalg.eigvals(loop(car)).real.max())
 
 
 def vehicle_table() -> str:
@@ -272,26 +269,51 @@ def vehicle_table() -> str:
         cfg = controller_config_from_mapping({"type": "hinf"})
         whole = hinf.design_vehicle(cfg, hinf.VehicleModel.of(car))
         quarter = [hinf.design(cfg, p) for p in car.corner_plants()]
+        lins = [analysis.linear_controller(cfg, p) for p in car.corner_plants()]  # each corner's, as PerCorner runs
         rows = (
             (
                 "per corner",
-                _per_corner_law(car, cfg),
+                lambda car: analysis.per_corner_closed_loop(car, lins),
                 " / ".join(dict.fromkeys(f"{q.gamma_K:.3f}" for q in quarter)),
                 sum(q.order for q in quarter),
             ),  # fmt: skip
-            ("whole vehicle", whole.controller, f"{whole.gamma_K:.3f}", whole.order),
+            ("whole vehicle", lambda car: _vehicle_loop(car, whole.controller), f"{whole.gamma_K:.3f}", whole.order),
         )
-        for label, law, gamma, order in rows:
-            cells = [f"{np.linalg.eigvals(_vehicle_loop(car, law, {}, ())).real.max():+.3g}"]
+        for label, loop, gamma, order in rows:
+            cells = [f"{_max_real(car, loop, {}, ()):+.3g}"]
             for corners in (car.corner_names[:1], car.corner_names):
                 last = 1.0
                 for f in grid:
-                    if np.linalg.eigvals(_vehicle_loop(car, law, {"K_a": f, "K_t": f}, corners)).real.max() >= 0:
+                    if _max_real(car, loop, {"K_a": f, "K_t": f}, corners) >= 0:
                         break
                     last = f
                 cells.append("unstable at x1" if cells[0][0] == "+" else f"{last:.3g}")
             body.append([cls.TYPE, label, order, gamma, *cells])
     return "\n".join(markdown.table([*head, "all x"], body))
+
+
+#: The half and full car scenarios with a fault: column label -> (experiment file, ``--set`` overrides).
+FAULT_SCENARIOS = {
+    "fl x50 (full_car.toml)": ("full_car.toml", []),
+    "all x50 (sweep_full_car.toml)": ("full_car.toml", ['faults.0.corner="all"']),
+    "f x50 (half_car.toml)": ("half_car.toml", []),
+}
+
+
+def per_corner_fault_table() -> str:
+    """Per linear controller, the largest real part (1/s) of its per-corner loop on each vehicle nominal and after
+    each scenario's fault (K_a and K_t x50 at 10.05 s), the mode beside it; unstable in bold."""
+    columns: dict[str, dict[str, str]] = {}  # header -> controller -> cell
+    for label, (name, sets) in FAULT_SCENARIOS.items():
+        for ctrl in analysis.LINEAR:
+            config = load_experiment(ROOT / "experiments" / name, [*sets, f'controller={{type="{ctrl}"}}'])
+            nominal, faulted = analysis.per_corner_poles(config)
+            vehicle = config.vehicle.type.replace("_", " ")
+            for header, p in ((f"{vehicle}, nominal", nominal), (f"{vehicle}, after {label}", faulted)):
+                cell = f"{p.max_real_1ps:+.3g} ({p.mode})"
+                columns.setdefault(header, {})[ctrl] = f"**{cell}**" if p.unstable else cell
+    body = [[ctrl, *(col[ctrl] for col in columns.values())] for ctrl in analysis.LINEAR]
+    return "\n".join(markdown.table(["per corner, max Re (1/s)", *columns], body))
 
 
 def main(argv=None) -> int:
@@ -303,7 +325,15 @@ def main(argv=None) -> int:
         "--seeds-table", metavar="DIR", help="print docs/paper.md's table from a compare_seeds batch folder"
     )
     ap.add_argument("--vehicle", action="store_true", help="print H-infinity's table on the half and full car")
+    ap.add_argument(
+        "--per-corner-faults",
+        action="store_true",
+        help="print the per-corner linear loops' largest real parts, nominal and after each scenario's fault",
+    )
     args = ap.parse_args(argv)
+    if args.per_corner_faults:
+        print(per_corner_fault_table())
+        return 0
     if args.vehicle:
         print(vehicle_table())
         return 0
