@@ -258,19 +258,19 @@ def per_corner_poles(config) -> list[PlantPole]:
     """The least stable pole of the half or full car's controller, each corner's quarter-car design
     (``controller.design = "corner"``, a type of :data:`LINEAR`), closed on the nominal vehicle's linear model, then
     on the vehicle as each set of the run's faults leaves it (the faults that take effect at one row, applied as the
-    run applies them: :func:`tsfnn.sim.fault_sets`, :func:`tsfnn.sim.apply_fault_set`; the laws stay the nominal
-    designs, as in the run). Empty when not such a controller (a quarter car, a whole-vehicle design, a nonlinear
-    law). A law stable on every corner's quarter car may not be on the car: the body's roll and pitch inertia at a
-    corner are not the corner's share of the sprung mass each design assumes; and a fault changes the plant under it.
-    """
-    from .vehicle_interface import vehicle_type
+    run applies them: :func:`tsfnn.config.fault_sets`, :func:`tsfnn.vehicle_interface.apply_fault_set`; the laws
+    stay the nominal designs, as in the run). Empty when not such a controller (a quarter car, a whole-vehicle
+    design, a nonlinear law). A law stable on every corner's quarter car may not be on the car: the body's roll and
+    pitch inertia at a corner are not the corner's share of the sprung mass each design assumes; and a fault changes
+    the plant under it."""
+    from .vehicle_interface import apply_fault_set, vehicle_type
 
     if vehicle_type(config) == "quarter_car" or getattr(config.controller, "design", "corner") != "corner":
         return []
     make = LINEAR.get(config.controller.TYPE)
     if make is None:
         return []
-    from .sim import apply_fault_set, fault_sets
+    from .config import fault_sets
     from .vehicles import design_plant
 
     car = design_plant(config)

@@ -59,6 +59,7 @@ __all__ = [
     "experiment_from_mapping",
     "config_hash",
     "unreached_events",
+    "fault_sets",
     "to_mapping",
     "dumps_toml",
     "require",
@@ -902,6 +903,18 @@ def unreached_events(config: ExperimentConfig) -> list[str]:
     out = [f"road {label} at {t:g} s" for t, label in config.road.events(ends=False) if sim.first_row(t) >= sim.n_steps]
     out += [f"faults.{i} at {f.time:g} s" for i, f in enumerate(config.faults) if sim.first_row(f.time) >= sim.n_steps]
     return out
+
+
+def fault_sets(config: ExperimentConfig) -> list[tuple[int, tuple[FaultConfig, ...]]]:
+    """The faults a run of ``config`` applies: ``(row, faults)`` for each row at which some take effect (the first
+    row at or after their time, :meth:`SimConfig.first_row`), in row order; a fault at or after the last row never
+    happens (:func:`unreached_events`)."""
+    sets: dict[int, list[FaultConfig]] = {}
+    for f in config.faults:  # in time order (ExperimentConfig.validate)
+        k = config.sim.first_row(f.time)
+        if k < config.sim.n_steps:
+            sets.setdefault(k, []).append(f)
+    return [(k, tuple(faults)) for k, faults in sets.items()]
 
 
 def apply_overrides(data: dict[str, Any], overrides: list[tuple[str, Any]], *, share: bool = False) -> dict[str, Any]:

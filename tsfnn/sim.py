@@ -67,7 +67,7 @@ from typing import Callable
 import mujoco
 import numpy as np
 
-from .config import ExperimentConfig
+from .config import ExperimentConfig, fault_sets
 from .controllers import build_controller, instance_config
 from .controllers.base import RUN_PERIODS, PerCorner, check_declared
 from .controllers.contract import ContractError, force, signal_values
@@ -85,7 +85,7 @@ from .trajectory import (
     measured_columns,
     vehicle_columns,
 )
-from .vehicle_interface import CORNER_TRACK, corner_column, tire_load_N, vehicle_type
+from .vehicle_interface import CORNER_TRACK, apply_fault_set, corner_column, tire_load_N, vehicle_type
 from .vehicles import design_plant, make_plant
 
 #: Trajectory, Divergence and the column names live in tsfnn.trajectory; re-exported here, where runs come from.
@@ -112,23 +112,6 @@ def _raised(err: Exception, t: float, x, names) -> Divergence:
     if isinstance(err, ContractError):  # a refused return: where the user's method is, not the check
         reason, hint = f"the controller broke its contract: {err}", f"see {err.hint}" if err.hint else None
     return Divergence(t, tuple(float(v) for v in x), reason, hint=hint, state_names=names)
-
-
-def fault_sets(config) -> list[tuple[int, tuple]]:
-    """The faults a run of ``config`` applies: ``(row, faults)`` for each row at which some take effect (the first
-    row at or after their time, ``sim.first_row``), in row order; a fault at or after the last row never happens."""
-    sets: dict[int, list] = {}
-    for f in config.faults:  # in time order (ExperimentConfig.validate)
-        k = config.sim.first_row(f.time)
-        if k < config.sim.n_steps:
-            sets.setdefault(k, []).append(f)
-    return [(k, tuple(faults)) for k, faults in sets.items()]
-
-
-def apply_fault_set(plant, faults) -> None:
-    """Apply ``faults`` (``[[faults]]`` entries) to ``plant`` in order, each at its corners."""
-    for fault in faults:
-        plant.apply_fault(fault.factors, fault.corners(plant.corner_names))
 
 
 def fault_label(factors: dict[str, float], corner="all") -> str:

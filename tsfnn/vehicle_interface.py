@@ -57,6 +57,7 @@ __all__ = [
     "tire_load_N",
     "wheel_radius_m",
     "tire_radius_m",
+    "apply_fault_set",
 ]
 
 _MODEL_DIR = Path(__file__).resolve().parent.parent / "models"
@@ -179,6 +180,13 @@ def tire_radius_m(model, kind: str) -> float:
     if g < 0:
         raise ValueError(f"the {kind} model has no geom {name!r} (its wheel)")
     return float(model.geom_size[g, 0])
+
+
+def apply_fault_set(plant, faults) -> None:
+    """Apply ``faults`` (``[[faults]]`` entries, :class:`tsfnn.config.FaultConfig`) to ``plant`` in order, each at
+    its corners (the run's fault application, :func:`tsfnn.config.fault_sets`)."""
+    for fault in faults:
+        plant.apply_fault(fault.factors, fault.corners(plant.corner_names))
 
 
 @runtime_checkable
