@@ -248,9 +248,11 @@ class PlantPole:
 
     @property
     def unstable(self) -> bool:
+        """Whether the pole's real part is positive."""
         return self.max_real_1ps > 0
 
     def __str__(self) -> str:
+        """The warning's words: "+1.51 1/s (roll) on the nominal full_car"."""
         return f"{self.max_real_1ps:+.3g} 1/s ({self.mode}) {self.plant}"
 
 
