@@ -18,7 +18,13 @@ docs/tsfnn_gains.md), saturation at ``plant.u_max``, or the state limit ``sim.di
 real motion: a stiff fault from an initial offset, a large road input).
 
 A half or full car's hint is the same test on the stiffest mode of its linear model in force at the divergence
-(:func:`vehicle_hint`, from the plant).
+(:func:`vehicle_hint`, from the plant), with the bump stops engaged at every corner that has them
+(:func:`vehicle_stiffest_mode`).
+
+Bump stops (``[suspension] travel_limit``) are judged engaged: a stop in contact is a spring bump_stiffness and a
+damper bump_damping in parallel with the suspension's, the stiffest the plant gets, and the divergence it causes is
+the one the free plant's modes would miss. Engaging every stop at once is the worst case: a stiffer spring only
+raises the undamped frequencies (M^-1 K grows by a positive semi-definite term).
 
 ``diagnose(traj, config)`` also catches the one divergence ``simulate`` cannot see: a road input beyond MuJoCo's
 limit (1e10) makes MuJoCo reset the state to the equilibrium at every step (``mjWARN_BADQVEL``/``BADQPOS``), and
@@ -31,10 +37,20 @@ import math
 
 import numpy as np
 
+from .config import axle_of
 from .linear_model import state_matrix
 from .trajectory import Divergence, Trajectory
+from .vehicles import vehicle_matrices
 
-__all__ = ["STABILITY_LIMITS", "coefficients_at", "stiffest_mode", "stability_hint", "vehicle_hint", "diagnose"]
+__all__ = [
+    "STABILITY_LIMITS",
+    "coefficients_at",
+    "stiffest_mode",
+    "stability_hint",
+    "vehicle_stiffest_mode",
+    "vehicle_hint",
+    "diagnose",
+]
 
 #: omega dt beyond which each ``sim.integrator`` diverges on an undamped spring (imaginary axis).
 STABILITY_LIMITS = {"RK4": 2.0 * math.sqrt(2.0), "Euler": 2.0, "implicit": 2.0, "implicitfast": 2.0}
@@ -60,12 +76,21 @@ def coefficients_at(config, time_s: float) -> dict[str, float]:
     return coef
 
 
+# The bump stop's damping is taken into the linear model with its stiffness (in parallel with C_a). It barely moves
+# an underdamped mode's |eig| (a one-degree-of-freedom mode's |lambda| is its natural frequency whatever its
+# damping; on the quarter car the default 1000 N s/m moves a 5e7 N/m stop's omega by 4e-5), but a damping that
+# overdamps a mode gives a fast real eigenvalue near c / m_eff, and omega dt past the limit there diverges an
+# explicit step just the same (the real-axis limits: RK4 2.79, Euler 2). MuJoCo's implicit integrators do not spare
+# it: the stop is a constraint force, outside the passive damping (qDeriv) they take implicitly. Leaving it out
+# could only miss a divergence.
+
+
 def stiffest_mode(config, time_s: float) -> tuple[float, dict[str, float]]:
     """(omega rad/s, coefficients) of the stiffest mode at ``time_s``; bump stops counted as engaged when set."""
     coef = coefficients_at(config, time_s)
     K_a, C_a = coef["K_a"], coef["C_a"]
-    if config.suspension.travel_limit is not None:  # the worst case: the stop engaged, in parallel with K_a
-        K_a, C_a = K_a + config.suspension.bump_stiffness, C_a + config.suspension.bump_damping
+    if config.suspension.travel_limit is not None:  # the worst case: the stop engaged, in parallel with K_a, C_a
+        K_a, C_a = K_a + config.suspension.bump_stiffness, C_a + config.suspension.bump_damping  # damping: see above
     truth = config.truth_plant  # the masses driven ([mismatch])
     A = state_matrix(truth.m_s, truth.m_us, K_a, C_a, coef["K_t"], coef["C_t"])
     with np.errstate(all="ignore"):
@@ -122,9 +147,12 @@ def stability_hint(config, time_s: float, passive_at=None) -> str:
     dt, integ = config.sim.dt, config.sim.integrator
     limit = STABILITY_LIMITS[integ]
     wdt = omega * dt
+    stops = config.suspension.travel_limit is not None
+    engaged = " with the bump stops engaged" if stops else ""
+    bump = f" + suspension.bump_stiffness = {config.suspension.bump_stiffness:.4g} N/m" if stops else ""
     where = (
-        f"stiffest mode omega = {omega:.4g} rad/s (K_a = {coef['K_a']:.4g} N/m, K_t = {coef['K_t']:.4g} N/m "
-        f"in force at t = {time_s:.6g} s)"
+        f"stiffest mode omega = {omega:.4g} rad/s{engaged} (K_a = {coef['K_a']:.4g} N/m{bump}, K_t = "
+        f"{coef['K_t']:.4g} N/m in force at t = {time_s:.6g} s)"
     )
     if not math.isfinite(wdt) or wdt > limit:
         return (
@@ -161,16 +189,49 @@ def _reset_divergence(traj: Trajectory, config) -> Divergence | None:
     )
 
 
+def vehicle_stiffest_mode(plant, config) -> tuple[float, tuple[str, ...]]:
+    """(omega rad/s, the corners whose bump stops are engaged) of a half or full car's stiffest mode: max |eig(A)|
+    of the plant's linear model in force (faults applied) with, at each corner that has stops (its axle's
+    ``[suspension]`` values), bump_stiffness added to K_a and bump_damping to C_a (the module docstring; the
+    damping as in :func:`stiffest_mode`)."""
+    stop_corners = tuple(c for c, on in zip(plant.corner_names, plant.corner_stops) if on)
+    if stop_corners:
+        K_a, C_a, K_t, C_t = np.asarray(plant.coefficient_vector(), float).reshape(-1, 4).T.copy()
+        for i, c in enumerate(plant.corner_names):
+            if c in stop_corners:
+                stop = config.suspension.at_corner(c)
+                K_a[i] += stop.bump_stiffness
+                C_a[i] += stop.bump_damping
+        A, _, _ = vehicle_matrices(plant.mass_diag, plant.J_a, plant.J_u, K_a, C_a, K_t, C_t)
+    else:
+        A, _, _ = plant.linear_model()
+    with np.errstate(all="ignore"):
+        eig = np.linalg.eigvals(A) if np.all(np.isfinite(A)) else np.array([np.inf])
+    return float(np.max(np.abs(eig))), stop_corners
+
+
+def _stops_named(config, corners: tuple[str, ...]) -> str:
+    """' with the bump stops engaged at fl, fr (suspension.bump_stiffness_front = 5e+07 N/m)': the stops counted,
+    by corner and by the key that sets their stiffness."""
+    susp, keys = config.suspension, {}
+    for c in corners:
+        axle = axle_of(c)
+        key = f"bump_stiffness_{axle}" if getattr(susp, f"bump_stiffness_{axle}") is not None else "bump_stiffness"
+        keys[key] = susp.axle_value("bump_stiffness", axle)
+    named = ", ".join(f"suspension.{k} = {v:.4g} N/m" for k, v in keys.items())
+    return f" with the bump stops engaged at {', '.join(corners)} ({named})"
+
+
 def vehicle_hint(plant, config, passive_at=None) -> str:
     """One line for a half or full car's divergence: the stiffest mode of the plant's linear model in force (faults
-    applied) against the integrator's limit, else the plant itself or the loop's suspects (as
-    :func:`stability_hint`)."""
-    A, _, _ = plant.linear_model()
-    omega = float(np.max(np.abs(np.linalg.eigvals(A))))
+    applied, bump stops engaged: :func:`vehicle_stiffest_mode`) against the integrator's limit, else the plant
+    itself or the loop's suspects (as :func:`stability_hint`)."""
+    omega, stop_corners = vehicle_stiffest_mode(plant, config)
     dt, integ = config.sim.dt, config.sim.integrator
     limit = STABILITY_LIMITS[integ]
-    where = f"stiffest mode of the {plant.TYPE} omega = {omega:.4g} rad/s: omega*dt = {omega * dt:.3g}"
-    if omega * dt > limit:
+    engaged = _stops_named(config, stop_corners) if stop_corners else ""
+    where = f"stiffest mode of the {plant.TYPE} omega = {omega:.4g} rad/s{engaged}: omega*dt = {omega * dt:.3g}"
+    if not math.isfinite(omega * dt) or omega * dt > limit:
         return f"{where} > {limit:.3g}, the stability limit of {integ}; make sim.dt smaller than {limit / omega:.3g} s"
     plant_hint = _plant_hint(config, passive_at)
     if plant_hint is not None:
