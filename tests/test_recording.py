@@ -347,6 +347,33 @@ def test_the_rolling_wheel_has_its_radius_and_rests_on_the_road(rolling_runs):
     assert np.abs(p[t < 0.25, 0]).max() == 0.0  # on the flat road: under the contact centre
 
 
+def test_the_rolling_wheels_chassis_and_suspension_keep_the_models_heights_above_the_hub(rolling_runs):
+    """The chassis rises with the wheel's centre (R instead of the model's 0.30 m): the drawn chassis less the
+    drawn wheel, and the suspension spring's foot and length, are the model's (the contact tire's drawing) plus
+    z_s - z_u, whatever the radius."""
+    config = rolling_runs["contact"][0]
+    model = QuarterCar(config.plant, config.sim).model
+    rest_z = {b: float(model.body_pos[model.body(b).id][2]) for b in ("wheel", "chassis")}  # m
+    mount_z = float(model.site_pos[model.site("chassis_mount").id][2])  # m, from the chassis' centre
+    assert rest_z["wheel"] == pytest.approx(0.30)
+    for tire, R in (("rolling", 0.25), ("contact", 0.30)):
+        config, traj, entities = rolling_runs[tire]
+        t, chassis = _column(entities, "/world/chassis", "Transform3D:translation")
+        _, wheel = _column(entities, "/world/wheel", "Transform3D:translation")
+        rows = np.rint(t / config.sim.dt).astype(int)
+        travel = traj.columns["z_s"][rows] - traj.columns["z_u"][rows]
+        assert np.abs(travel).max() > 1e-3  # the rock moves them: a missing z_s or z_u would show
+        hub = np.array([v[0] for v in wheel])[:, 2]
+        np.testing.assert_allclose(hub, R + traj.columns["z_u"][rows], atol=1e-6)
+        above = np.array([v[0] for v in chassis])[:, 2] - hub
+        np.testing.assert_allclose(above, rest_z["chassis"] - rest_z["wheel"] + travel, atol=1e-6)
+        _, spring = _column(entities, "/world/suspension_spring", "Transform3D:translation")
+        _, scale = _column(entities, "/world/suspension_spring", "Transform3D:scale")
+        np.testing.assert_allclose(np.array([v[0] for v in spring])[:, 2], hub, atol=1e-6)  # from the hub
+        length = np.array([v[0] for v in scale])[:, 2]
+        np.testing.assert_allclose(length, rest_z["chassis"] + mount_z - rest_z["wheel"] + travel, atol=1e-6)
+
+
 def test_a_cut_rolling_run_is_recorded(rolling_runs, tmp_path):
     from tsfnn.recording import _frame_rows
     from tsfnn.sim import Trajectory
@@ -485,8 +512,11 @@ def test_a_rolling_vehicles_recording_draws_the_road_and_its_wheels(vehicle, tmp
     the profiles, the road pads and the touching points are the road itself, the wheels R in radius at R + z_u_c,
     the tire springs from the locus z_r_c."""
     pytest.importorskip("tsfnn.vehicles")
+    from scipy.spatial.transform import Rotation
+
+    from tsfnn.recording import _BOX_HALF_HEIGHT_M, CG_HEIGHT_M
     from tsfnn.road import make_road
-    from tsfnn.vehicle_interface import CORNER_TRACK, corner_positions
+    from tsfnn.vehicle_interface import CORNER_TRACK, corner_positions, wheel_radius_m
 
     R = 0.25
     config = experiment_from_mapping(
@@ -512,6 +542,23 @@ def test_a_rolling_vehicles_recording_draws_the_road_and_its_wheels(vehicle, tmp
         np.testing.assert_allclose(pts[:, 2], want + 0.002, atol=5e-5)  # linear between 5 mm samples, float32
     peak = max(np.array(s[0])[:, 2].max() for s in strips) - 0.002
     assert 0.029 < peak < 0.03 + 1e-6  # the 3 cm rock, sampled 4 cm apart each 10 ms
+    # the chassis rises with the wheels' centres: above each hub it stays where the model's 0.30 m wheel has it
+    r_model = wheel_radius_m(vehicle)
+    _, chassis = _column(entities, "/world/chassis", "Transform3D:translation")
+    _, quat = _column(entities, "/world/chassis", "Transform3D:quaternion")
+    cg = np.array([v[0] for v in chassis])[:, 2]
+    rot = Rotation.from_quat(np.array([v[0] for v in quat], dtype=float))
+    for c, (xc, yc) in corner_positions(config).items():
+        travel = traj[f"z_s_{c}"][rows] - traj[f"z_u_{c}"][rows]
+        assert np.abs(travel).max() > 1e-4
+        hub = np.array([w[0] for w in _column(entities, f"/world/{c}/wheel", "Transform3D:translation")[1]])[:, 2]
+        above = cg + rot.apply(np.tile([xc, yc, 0.0], (len(rows), 1)))[:, 2] - hub  # the chassis point above c
+        np.testing.assert_allclose(above, CG_HEIGHT_M - r_model + travel, atol=2e-5)  # 2nd order in the angles
+        _, foot = _column(entities, f"/world/{c}/suspension_spring", "Transform3D:translation")
+        _, scale = _column(entities, f"/world/{c}/suspension_spring", "Transform3D:scale")
+        np.testing.assert_allclose(np.array([f[0] for f in foot])[:, 2], hub, atol=1e-6)
+        length = np.array([s[0] for s in scale])[:, 2]
+        np.testing.assert_allclose(length, CG_HEIGHT_M - _BOX_HALF_HEIGHT_M - r_model + travel, atol=1e-6)
     for c, (xc, _) in corner_positions(config).items():
         lag = (v.a + v.b) / v.speed if c.startswith("r") else 0.0
         surface = road.sample_track(t - lag, CORNER_TRACK[c])[0]

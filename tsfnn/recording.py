@@ -35,8 +35,9 @@ by heave, pitch and roll), per corner ``/world/<c>/{road,wheel,suspension_spring
 
 With the rolling tire (``[tire] model = "rolling"``) z_r is the locus of the wheel's centre (tsfnn.rolling_tire),
 not the road: the profile lines and the road strip (pads) are drawn from the road itself (tsfnn.road.make_road),
-the wheels with ``[tire] radius``, the tire springs from z_r to the hub, and ``tire_touch`` marks where each wheel
-rests on the road (:func:`_log_frames`). With the other tires z_r is the road, and the drawing uses it.
+the wheels with ``[tire] radius`` (the chassis raised by as much as the wheel's centre), the tire springs from z_r
+to the hub, and ``tire_touch`` marks where each wheel rests on the road (:func:`_log_frames`). With the other
+tires z_r is the road, and the drawing uses it.
 
 The 3D frames go at ``display_rate_hz`` (100 Hz by default); the continuous signals at every physics step. Signals
 that are held between updates (``u``, ``u_cmd``, the controller internals: zero-order hold over the control period;
@@ -498,6 +499,9 @@ def _log_frames(rec, model, car, config, cols, t, frames, force_scale) -> None:
         # the wheel rests on the road ahead of or behind the contact centre (a crest under its front, the far
         # edge of a pit it bridges), that end is above the road under the centre, and the spring's foot floats
         # above the strip; /world/tire_touch marks the point where the wheel touches the road.
+        # The wheel's centre moves to R and the chassis with it, by the same R - 0.30 m (the model's radius): the
+        # suspension keeps the model's length between the hub and the mount, whatever the radius.
+        rest["chassis"] += radius - rest["wheel"]
         rest["wheel"] = radius
         speed = float(config.road.speed)  # the speed the locus takes the road at (tsfnn.sim builds RollingRoad so)
         from .road import make_road
@@ -894,8 +898,9 @@ def _log_events(rec, traj, plots: dict[str, np.ndarray] | None = None) -> None:
 # order: x_c (1 - cos theta), under 0.1 mm at 0.01 rad and x_c = 1.8 m.
 
 # The drawing (m): the wheel's half width (its radius is the model file's, tsfnn.vehicle_interface.wheel_radius_m,
-# or the rolling tire's [tire] radius), the CG's height at rest, the chassis box's half height and overhang beyond
-# the axles; the springs and the force arrow stand 0.22 m from the wheel towards the default eye (-y).
+# or the rolling tire's [tire] radius), the CG's height at rest (with the model file's wheel: the rolling tire's R
+# raises it by R - that radius), the chassis box's half height and overhang beyond the axles; the springs and the
+# force arrow stand 0.22 m from the wheel towards the default eye (-y).
 _WHEEL_HALF_WIDTH_M = 0.10
 CG_HEIGHT_M = 0.80
 _BOX_HALF_HEIGHT_M = 0.12
@@ -1079,10 +1084,11 @@ def _log_vehicle_frames(rec, config, corners, cols, t, frames, force_scale) -> N
 
     With the rolling tire the trajectory's z_r_c is the locus of the wheel's centre over its track
     (tsfnn.rolling_tire), not the road: the road pad is drawn at the road's own height under the contact centre
-    and the track profiles from the road itself, the wheel with ``[tire] radius`` R, its centre at R + z_u_c. The
-    tire spring still runs from z_r_c to the hub: z_r_c is the spring's other end in the model (the contact tire
-    driven by the locus); where the wheel rests on the road ahead of or behind the contact centre, that end is
-    above the pad, and the spring's foot floats above it.
+    and the track profiles from the road itself, the wheel with ``[tire] radius`` R, its centre at R + z_u_c (the
+    chassis and the suspension's top raised with it by R less the model's radius). The tire spring still runs from
+    z_r_c to the hub: z_r_c is the spring's other end in the model (the contact tire driven by the locus); where
+    the wheel rests on the road ahead of or behind the contact centre, that end is above the pad, and the spring's
+    foot floats above it.
     """
     import rerun as rr
     from scipy.spatial.transform import Rotation
@@ -1092,10 +1098,13 @@ def _log_vehicle_frames(rec, config, corners, cols, t, frames, force_scale) -> N
     theta = cols["theta"][frames]
     phi = cols["phi"][frames] if "phi" in cols else np.zeros_like(theta)
     quat = Rotation.from_euler("YX", np.column_stack([theta, phi])).as_quat()  # (frames, 4) x, y, z, w
-    xyz = np.column_stack([np.zeros_like(z), np.zeros_like(z), CG_HEIGHT_M + z])
+    radius = _vehicle_wheel_radius_m(config)  # m
+    # the rolling tire's wheel centre at R instead of the model's radius raises the chassis by the same: the
+    # suspension between hub and mount keeps the drawing's length at rest, whatever the radius
+    lift = radius - wheel_radius_m(vehicle_type(config))  # m
+    xyz = np.column_stack([np.zeros_like(z), np.zeros_like(z), CG_HEIGHT_M + lift + z])
     rec.send_columns("/world/chassis", indexes=[tf], columns=rr.Transform3D.columns(translation=xyz, quaternion=quat))
     pos = corner_positions(config)
-    radius = _vehicle_wheel_radius_m(config)  # m
     scale = force_scale if force_scale is not None else 0.3 / float(config.vehicle.u_max)
     surfaces = _track_surfaces(config, corners, t)
     speed = _vehicle_speed(config)
@@ -1116,7 +1125,7 @@ def _log_vehicle_frames(rec, config, corners, cols, t, frames, force_scale) -> N
         for body, height in (("road", pad), ("wheel", radius + zu)):
             xyz = np.column_stack([x * one, y * one, height])
             rec.send_columns(f"/world/{c}/{body}", indexes=[tf], columns=rr.Transform3D.columns(translation=xyz))
-        hub, mount = radius + zu, _MOUNT_HEIGHT_M + zs
+        hub, mount = radius + zu, _MOUNT_HEIGHT_M + lift + zs
         k_a, k_t = cols[f"K_a_{c}"], cols[f"K_t_{c}"]
         # Nominal = the corner's configured value, so a fault at this corner (and only there, at t = 0 too) turns
         # its coil red.
