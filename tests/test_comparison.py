@@ -460,3 +460,99 @@ def test_the_kept_case_table_labels_rows_as_the_reports_lines(tmp_path):
     assert kept[0].startswith("| label | colour | case_id | in the recording |"), kept[0]
     rows = [line.split(" | ")[0].lstrip("| ") for line in kept[2:]]
     assert sorted(rows) == ["firm", "firm", "soft", "soft"], kept
+
+
+# --------------------------------------------------------------------------------------------- the rolling tire
+
+ROCK = {"type": "bump", "start": 0.3, "height": 0.03, "length": 0.3}  # 3 cm, 0.3 m: 15 ms under the wheel
+
+
+@pytest.fixture(scope="module")
+def rolling_compared(tmp_path_factory):
+    """Run folders of the passive quarter car over a rock with the rolling tire (R = 0.25 m) and the contact
+    tire, 0.6 s, and their comparison (``tsfnn compare``) at full rate and at --max-rate 100."""
+    root = tmp_path_factory.mktemp("rolling")
+    runs = []
+    for tire in ({"model": "rolling", "radius": 0.25}, {"model": "contact"}):
+        config = experiment_from_mapping(
+            {
+                "sim": {"duration": 0.6, "initial_state": [0.0] * 4},
+                "controller": {"type": "passive"},
+                "tire": tire,
+                "road": ROCK,
+            }
+        )
+        traj = simulate(config)
+        write_run(traj, config, root / tire["model"], record=False, figures=False)
+        runs.append((root / tire["model"], config, traj))
+    out = {}
+    for rate in (None, 100.0):
+        path = root / f"compared_{rate}.rrd"
+        extra = [] if rate is None else ["--max-rate", f"{rate:g}"]
+        assert cli_main(["compare", *(str(f) for f, _, _ in runs), "--out", str(path), *extra]) == 0
+        out[rate] = _read(path)[0]
+    return runs, out
+
+
+@pytest.mark.parametrize("rate", [None, 100.0])
+def test_a_rolling_tire_case_draws_the_road_and_where_the_wheel_touches_it(rolling_compared, rate):
+    """In the comparison (also downsampled to 100 Hz, the 3D frames' own rate) the rolling case's road strip and
+    profile are the road itself, not the locus z_r, its wheel R in radius, and the touching point is on the road
+    with the circle of radius R through it centred on z_r, at every 3D frame (100 Hz); the contact case keeps z_r,
+    the model's wheel and no touching point (its profile, z_r, has only the rows kept: a 15 ms rock falls between
+    10 ms rows)."""
+    from tsfnn.road import make_road
+
+    runs, compared = rolling_compared
+    entities = compared[rate]
+    for folder, config, traj in runs:
+        last = float(traj.columns["t"][-1])  # s, 0.5995: the 100 Hz frames, and the last row
+        frame_times = np.append(np.arange(0.0, last, 0.01), last)
+        world = f"/cases/{case_id(config)}/world"
+        rolling = config.tire.model == "rolling"
+        R = config.tire.radius if rolling else 0.30
+        assert _static(entities, f"{world}/wheel/wheel_tire", "Cylinders3D:radii")[0][0] == pytest.approx(R)
+        t, road_at = _column(entities, f"{world}/road", "Transform3D:translation")
+        np.testing.assert_allclose(t, frame_times, atol=1e-9)  # every frame, whatever the rows kept
+        rows = np.rint(t / config.sim.dt).astype(int)
+        road = make_road(config.road).sample(t)[0]  # m, the road under the contact centre
+        strip = np.array([v[0] for v in road_at])[:, 2]
+        np.testing.assert_allclose(strip, road if rolling else traj.columns["z_r"][rows], atol=1e-6)
+        assert strip.max() == pytest.approx(0.0225, abs=1e-6)  # the rock at 0.31 s: 2/3 of its length in
+        _, profile = _column(entities, f"{world}/road_profile", "LineStrips3D:strips")
+        k = int(np.argmin(np.abs(t - 0.29)))  # the rock 0.2 m ahead
+        pts = np.array(profile[k][0], dtype=float)
+        if rolling or rate is None:  # the contact tire's profile is z_r, linear between the rows kept (10 ms)
+            ahead = make_road(config.road).sample(t[k] + pts[:, 0] / config.road.speed)[0]
+            np.testing.assert_allclose(pts[:, 2], ahead + 0.002, atol=2e-6)
+            assert pts[:, 2].max() == pytest.approx(0.03 + 0.002, abs=5e-4)  # the crest in the profile
+        if not rolling:
+            assert f"{world}/tire_touch" not in entities
+            continue
+        assert np.abs(traj.columns["z_r"][rows] - road).max() > 2e-3  # the locus is not the road: drawn apart
+        tt, touch = _column(entities, f"{world}/tire_touch", "Points3D:positions")
+        np.testing.assert_allclose(tt, t, atol=1e-9)
+        p = np.array([v[0] for v in touch], dtype=float)
+        on_road = make_road(config.road).sample(t + p[:, 0] / config.road.speed)[0]
+        np.testing.assert_allclose(p[:, 2] - 0.002, on_road, atol=1e-6)  # the point is on the road
+        centre = p[:, 2] - 0.002 + np.sqrt(R * R - p[:, 0] ** 2) - R
+        np.testing.assert_allclose(centre, traj.columns["z_r"][rows], atol=1e-5)  # the wheel rests on it
+        assert p[int(np.argmin(np.abs(t - 0.3))), 0] > 0.05  # the rock's foot at the centre: touching it ahead
+
+
+def test_a_rolling_tire_cases_subtree_is_its_run_recording(rolling_compared, tmp_path):
+    runs, compared = rolling_compared
+    entities = compared[None]
+    _, config, traj = runs[0]
+    own = _read(write_recording(traj, config, tmp_path / "own.rrd"))[0]
+    prefix = f"/cases/{case_id(config)}"
+    for entity, component in (
+        ("/world/road", "Transform3D:translation"),
+        ("/world/wheel", "Transform3D:translation"),
+        ("/world/chassis", "Transform3D:translation"),
+        ("/world/road_profile", "LineStrips3D:strips"),
+        ("/world/tire_touch", "Points3D:positions"),
+    ):
+        (t1, v1), (t2, v2) = _column(entities, prefix + entity, component), _column(own, entity, component)
+        np.testing.assert_array_equal(t1, t2)
+        assert v1 == v2, entity

@@ -466,7 +466,7 @@ def log_run(
     car = QuarterCar(config.plant, config.sim)
     model = car.model
     _log_static(rec, model, car, config, traj)
-    frames = _frame_rows(n, float(config.sim.dt), display_rate_hz)
+    frames = _frame_rows(n, _row_spacing_s(t, float(config.sim.dt)), display_rate_hz)
     if n:
         _log_frames(rec, model, car, config, cols, t, frames, force_scale)
     _log_signals(rec, traj, config)
@@ -564,8 +564,16 @@ def _log_frames(rec, model, car, config, cols, t, frames, force_scale) -> None:
         rec.send_columns("/world/tire_touch", indexes=[tf], columns=rr.Points3D.columns(positions=xyz))
 
 
+def _row_spacing_s(t: np.ndarray, dt: float) -> float:
+    """The time between the trajectory's rows (s): ``dt`` (sim.dt) at full rate, more for a downsampled one
+    (:func:`tsfnn.comparison.downsample` keeps every k-th row from the first, and the last), whose frames are
+    then every row rather than every ``1/(rate dt)``-th."""
+    return float(t[1] - t[0]) if len(t) > 1 else dt
+
+
 def _frame_rows(n: int, dt: float, rate: float) -> np.ndarray:
-    """Rows of the 3D frames: every ``1/(rate dt)`` rows from 0, and the last row."""
+    """Rows of the 3D frames: every ``1/(rate dt)`` rows from 0, and the last row (``dt``: the rows' spacing,
+    :func:`_row_spacing_s`)."""
     if n == 0:
         return np.zeros(0, dtype=int)
     step = max(1, int(round(1.0 / (rate * dt))))
@@ -997,7 +1005,7 @@ def _log_vehicle_run(rec, traj, config, *, display_rate_hz: float, force_scale: 
     _log_vehicle_static(rec, config, corners)
     _log_run_texts(rec, config, traj)
     if n:
-        frames = _frame_rows(n, float(config.sim.dt), display_rate_hz)
+        frames = _frame_rows(n, _row_spacing_s(t, float(config.sim.dt)), display_rate_hz)
         _log_vehicle_frames(rec, config, corners, cols, t, frames, force_scale)
     _log_signals(rec, traj, config, corners)
     plots = _vehicle_plots(cols, corners) if n else {}
