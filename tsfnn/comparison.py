@@ -15,7 +15,7 @@ rerun's viewer shows one recording at a time, so a comparison cannot be several 
 Each case's subtree is written by :func:`tsfnn.recording.log_run`, the step that writes a run recording, under the
 prefix ``/cases/<case_id>``; only the series names (led by the label) and colours (one per case) differ.
 
-The label of a case says in words what differs between the cases compared (:func:`tsfnn.case_labels.labels`):
+The label of a case says in words what differs between the cases compared (:func:`tsfnn.case_labels.case_labels`):
 "skyhook, ISO C, seed 3". Its colour (:func:`case_colours`) is the same in every view of the comparison and in the
 report's side-by-side figures.
 """

@@ -64,7 +64,7 @@ Implementations, chosen once when the controller is built (``backend``), all of 
   above written out rule by rule; the oracle of the others;
 - ``numpy``: the grid in its Kronecker form with deferred rank-1 updates (:meth:`~TSFNNController._compute_grid`),
   or the 5 diagonal rules densely (:meth:`~TSFNNController._compute_dense`);
-- ``numba``: the grid's compiled kernel (:func:`tsfnn.grid_kernel.grid_step`), used for the grid when numba is installed
+- ``numba``: the grid's compiled kernel (:func:`.kernel.grid_step`), used for the grid when numba is installed
   and the run is long enough to be worth its start-up (``tsfnn.numba_switch``: ``TSFNN_NUMBA``, ``NUMBA_MIN_PERIODS``);
   with Gaussian sets the loop may run it compiled whole (:meth:`compiled_kernel`).
 """
@@ -352,7 +352,7 @@ class TSFNNController(Controller):
         self._Theta = np.zeros((h, 16))  # A_i row-major in row i (the stored part; see ``A``)
         self._A3 = self._Theta.reshape(h, 4, 4)  # the same memory as (h, 4, 4), for the reference path
         self._n = 0  # pending rank-1 updates of the grid path (always 0 elsewhere)
-        self._pend = None  # pending updates of the numba kernel (tsfnn.grid_kernel.grid_step)
+        self._pend = None  # pending updates of the numba kernel (.kernel.grid_step)
         self._sig = np.zeros(len(SIGNAL_NAMES))
         # Fast-path buffers and constants.
         self._z = self.rules.partition.z  # (5,) antecedent inputs, read by rules.update()
