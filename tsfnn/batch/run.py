@@ -190,8 +190,9 @@ def run_batch(
         each version of the module.
     pack : int, optional
         Cases stepped in one MuJoCo model (:mod:`tsfnn.pack`), at most: the cases that can share one (the same
-        vehicle, ideal plant, time step, control period, duration and controller type) go in packs of up to
-        ``pack``, fewer when that leaves a worker idle; the rest run alone. 1: every case alone. None (the
+        vehicle, plant structure, time step, control period, duration and controller type) go in as few packs of
+        up to ``pack`` as they can, of even sizes, a whole number a worker, smaller when that would leave a worker
+        idle (:func:`~tsfnn.batch.engine_local.packed_tasks`); the rest run alone. 1: every case alone. None (the
         default): packs of up to :data:`tsfnn.pack.DEFAULT_PACK` that step at least
         :data:`tsfnn.pack.PACK_MIN_ROWS` case-rows (shorter ones run alone: a pack's set-up would cost more than
         it saves). Every case's row is its ``tsfnn run``'s either way.
