@@ -3,6 +3,7 @@
     python benchmarks/pack.py [--cases 1 4 16 64] [--steps 4000] [--repeats 3]
     python benchmarks/pack.py --loop [--controllers passive skyhook lqr tsfnn backstepping] [--cases 1 16 64]
         [--set tire.model=contact ...]
+    TSFNN_NUMBA=1 python benchmarks/pack.py --kernels [--cases 1 16 24] [--steps 4000]
 
 For each K: K paper quarter cars (models/quarter_car.xml, Table 1) packed by ``tsfnn.pack.pack_models``, stepped
 ``--steps`` times with each car's road joint written before each step (one numpy write for all K), against the same
@@ -15,6 +16,12 @@ the bare loop of one car alone in the same round; prints us a row per case and t
 built before the clock starts). ``--set KEY=VALUE`` overrides the cases' experiment (a non-ideal plant:
 ``tire.model=contact``, ``actuator.time_constant=0.01``); the bare loop is then the plant's own model (with its
 contacts and actuator states) stepped alone.
+
+``--kernels``: the T-S FNN's compiled control period alone (``kernel_step`` of the paper's 3125-rule grid, its
+updates of eq. (21) on), K controllers' kernels called in turn from compiled code ``--steps`` times each, on states
+that change every call, against the bare loop of one car in the same round: what a pack cannot share. Also the
+period's pass over the stored model (``_contract50``: 625 x 50 multiply-adds over 250 kB) against numpy's BLAS
+``dgemv`` of the same product.
 """
 
 from __future__ import annotations
@@ -77,6 +84,67 @@ def _loop_table(args) -> None:
     print("\n".join(markdown.table(head, rows, align="lrrrr")))
 
 
+def _kernel_table(args) -> None:
+    import numba
+    from numba.typed import List
+
+    from tsfnn.config import load_experiment
+    from tsfnn.controllers.fuzzy_neural.kernel import _contract50, kernel_step
+    from tsfnn.sim import Simulation
+
+    @numba.njit
+    def periods(kerns, xs, n):
+        u = 0.0
+        for i in range(n):
+            for j in range(len(kerns)):
+                u = kernel_step(kerns[j], 0.0, xs[(i + j) % xs.shape[0]], u * 1e-3)
+        return u
+
+    @numba.njit
+    def contract(mu, T, n):
+        s = 0.0
+        for _ in range(n):
+            s += _contract50(mu, T)[0]
+        return s
+
+    config = load_experiment(ROOT / "experiments" / "paper.toml", ["sim.duration=1.0"])
+    xs = 0.01 * np.random.default_rng(0).standard_normal((997, 4))  # m, m/s: the states the kernels see in turn
+    car = QuarterCar(PlantConfig(), SimConfig())
+    one_q, one_v = np.array([car.qpos_adr["road"]]), np.array([car.dof_adr["road"]])
+    z = 0.01 * np.sin(np.arange(args.steps) * 0.01)
+    per = round(config.sim.control_period / config.sim.dt)  # rows a control period
+    rows = []
+    for k in args.cases:
+        kerns = List([Simulation(config).controller.compiled_kernel() for _ in range(k)])
+        periods(kerns, xs, 10)
+        best, bare = [], []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            periods(kerns, xs, args.steps)
+            best.append(time.perf_counter() - t0)
+            bare.append(_loop_s(car.model, one_q, one_v, z))
+        k_us, b_us = min(best) / args.steps / k * 1e6, min(bare) / args.steps * 1e6
+        rows.append(f"| {k} | {k_us:.2f} | {b_us:.2f} | {k_us / per / b_us:.2f} |")
+    print("| kernels | us a control period per kernel | bare loop, one car (us a step) | a row's share / a step |")
+    print("|---:|---:|---:|---:|")
+    print("\n".join(rows))
+    rng = np.random.default_rng(1)
+    mu, T, w = rng.random((5, 5)), rng.standard_normal((625, 50)), rng.random(625)
+    contract(mu, T, 10)
+    n = 20 * args.steps
+    t_c, t_b = [], []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        contract(mu, T, n)
+        t_c.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        for _ in range(n // 20):
+            np.dot(T.T, w)
+        t_b.append((time.perf_counter() - t0) * 20)
+    c_us, b_us = min(t_c) / n * 1e6, min(t_b) / n * 1e6
+    print(f"the pass over the stored model: {c_us:.2f} us (compiled), numpy's dgemv of the same product {b_us:.2f} us")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", type=int, nargs="+", default=None)
@@ -85,7 +153,14 @@ def main(argv=None) -> int:
     ap.add_argument("--loop", action="store_true", help="the closed loop of K cases in a SimulationPack")
     ap.add_argument("--controllers", nargs="+", default=["passive", "skyhook", "lqr", "tsfnn", "backstepping"])
     ap.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE", help="--loop: override the experiment")
+    ap.add_argument("--kernels", action="store_true", help="the T-S FNN's kernel alone, K kernels in turn")
     args = ap.parse_args(argv)
+    if args.kernels:
+        args.cases = args.cases or [1, 4, 16, 24]
+        print(f"load average {os.getloadavg()[0]:.2f}; {args.steps} control periods each, best of {args.repeats}")
+        _kernel_table(args)
+        print(f"load average {os.getloadavg()[0]:.2f}")
+        return 0
     if args.loop:
         args.cases = args.cases or [1, 16, 64]
         print(f"load average {os.getloadavg()[0]:.2f}; {args.steps} rows of 0.5 ms (RK4), best of {args.repeats}")
