@@ -16,8 +16,10 @@ This module builds the pack and says where each case lives (:class:`Pack`, :func
 K :class:`tsfnn.sim.Simulation` objects in one (:class:`SimulationPack`, :func:`simulate_pack`): each case keeps
 its own controller, road, faults and logs, and the compiled loop (``tsfnn._numba``) runs every case's row before
 one ``mj_step`` of them all. A case that stops (a state past ``sim.divergence_limit``, a NaN command) is that case's
-divergence: it is held at rest from then on and the others go on, their rows unchanged. MuJoCo's instability warning
-(it resets the whole model) stops the pack (:class:`tsfnn.sim.PackReset`): :func:`simulate_pack` then runs its cases
+divergence: it is held at rest from then on and the others go on, their rows unchanged (a held case still costs its
+physics: put to sleep by MuJoCo's sleeping instead, it would cost 0.85 to 0.96 of an awake case with RK4, 1.3 to
+1.5 with Euler, ``benchmarks/pack_sleep.py``, so it is not). MuJoCo's instability warning (it resets the whole
+model) stops the pack (:class:`tsfnn.sim.PackReset`): :func:`simulate_pack` then runs its cases
 again alone. The cases of a pack share what one step shares: the vehicle and its model file, the plant's structure
 (each case's child is its plant's edited file, ``plant.spec()``: an actuator lag, a dead time, a contact tire, bump
 stops, a rate limit, ``[sensors]`` each there in every case or in none, with their own contact bits, rates and
