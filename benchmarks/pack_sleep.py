@@ -28,9 +28,10 @@ a pose that does not match its qpos wakes it), ``tree_asleep`` a cycle of its tr
 Measured (mujoco 4.2.0, 16 and 64 cars): 1 and 2 hold bit for bit (with qacc_smooth zeroed), but a sleeping case
 costs 0.85 to 0.96 of an awake one with RK4 and 1.3 to 1.5 with Euler, so a pack's held cases are held, not put to
 sleep. ``perf`` (64 cars, 32 asleep, against 32 alone): ``mj_kinematics`` still computes every sleeping body's pose to
-compare it with the stored one (the test that wakes a moved tree), ``mj_tendon``, ``mj_rnePostConstraint`` and
-``mj_makeConstraint`` still pass over every element, and the sleep filter adds ``mj_sleepState`` per actuator and
-sensor and the byte tests of ``mj_wake`` per sleeping tree; the quarter car's few dofs leave little else to skip.
+compare it with the stored one (the test that wakes a moved tree), ``mj_rnePostConstraint`` passes over every body,
+the RK4 stages copy and integrate the whole state, and the sleep filter adds ``mj_sleepState`` per actuator and
+sensor and the byte tests of ``mj_wake`` per sleeping tree (MuJoCo's source at its repository's head); the quarter
+car's three dofs a case leave little else to skip.
 """
 
 from __future__ import annotations
