@@ -170,6 +170,10 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=4000)
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args(argv)
+    if args.steps <= 3000 or args.cases <= SLEEPER:
+        ap.error(
+            f"--steps must be more than 3000 and --cases more than {SLEEPER}: case {SLEEPER} sleeps from step 1000 to 3000"
+        )
     k, steps = args.cases, args.steps
     print(f"load average {os.getloadavg()[0]:.2f}; mujoco {mujoco.__version__}; {k} quarter cars, {steps} steps")
     for name in ("RK4", "EULER"):
