@@ -172,7 +172,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.steps <= 3000 or args.cases <= SLEEPER:
         ap.error(
-            f"--steps must be more than 3000 and --cases more than {SLEEPER}: case {SLEEPER} sleeps from step 1000 to 3000"
+            f"--steps must be more than 3000 and --cases more than {SLEEPER}: "
+            f"case {SLEEPER} sleeps from step 1000 to 3000"
         )
     k, steps = args.cases, args.steps
     print(f"load average {os.getloadavg()[0]:.2f}; mujoco {mujoco.__version__}; {k} quarter cars, {steps} steps")
