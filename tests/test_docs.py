@@ -184,3 +184,17 @@ def test_readme_claims_replaces_only_its_block(tmp_path):
     assert rc.main([str(tmp_path / "check"), "--readme", str(tmp_path / "README.md")]) == 0
     assert "| a | **holds** |" in (tmp_path / "README.md").read_text()
     assert rc.main([str(tmp_path / "missing"), "--readme", str(tmp_path / "README.md")]) == 2
+
+
+def test_the_sweep_file_of_batches_md_loads_as_it_says(tmp_path):
+    # The annotated sweep file of docs/batches.md, its base the repository's paper.toml: every top-level key it
+    # shows is read as one (a key written after [cases.grid] would land in that case's grid).
+    from tsfnn import load_sweep
+
+    text = re.search(r"## The sweep file\n\n```toml\n(.*?)```", (ROOT / "docs" / "batches.md").read_text(), re.S)
+    (tmp_path / "paper.toml").write_text((ROOT / "experiments" / "paper.toml").read_text())
+    (tmp_path / "sweep.toml").write_text(text.group(1))
+    sweep = load_sweep(tmp_path / "sweep.toml")
+    # passive: 2 fault times x 3 factors; tsfnn: the same x 2 values of k; each x 3 seeds
+    assert len(sweep.cases) == (2 * 3 + 2 * 3 * 2) * 3
+    assert sweep.name == "fault_factor" and sweep.keep == "trajectories" and sweep.case_timeout_s == 600
