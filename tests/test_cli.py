@@ -167,3 +167,27 @@ def test_an_interrupted_run_says_nothing_was_written(tmp_path, capsys, monkeypat
     assert cli(["run", str(PAPER), "--out", str(out), "--quiet"]) == 130
     assert capsys.readouterr().err.strip().splitlines()[-1] == "tsfnn: interrupted; nothing written"
     assert not out.exists()
+
+
+def test_a_file_given_to_the_wrong_command_is_named_with_the_command_that_reads_it(tmp_path, capsys):
+    from tsfnn.cli import main as cli
+
+    sweep = ROOT / "experiments" / "sweep_gains.toml"
+    claims = ROOT / "experiments" / "paper_claims.toml"
+    cases = [
+        ("run", sweep, "base: unknown section", "it is a sweep file: run it with tsfnn batch"),
+        ("run", claims, "unknown section", "it is a claims file: judge it with tsfnn check"),
+        ("batch", PAPER, "unknown sweep key", "it is an experiment: run it with tsfnn run"),
+        ("batch", claims, "unknown sweep key", "it is a claims file: judge it with tsfnn check"),
+        ("check", PAPER, "unknown claims-file key", "it is an experiment: run it with tsfnn run"),
+        ("check", sweep, "base: unknown claims-file key", "it is a sweep file: run it with tsfnn batch"),
+    ]
+    for command, path, error, hint in cases:
+        out = tmp_path / command
+        assert cli([command, str(path), "--out", str(out), "--quiet"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and error in err[0] and err[0].endswith(hint), (command, path.name, err)
+        assert not out.exists()
+    # a file of the right kind with an unknown key gets no hint
+    assert cli(["run", str(PAPER), "--out", str(tmp_path / "r"), "--set", "nosuch.key=1", "--quiet"]) == 2
+    assert capsys.readouterr().err.strip().endswith("vehicle, metrics")

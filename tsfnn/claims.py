@@ -238,7 +238,10 @@ def claims_from_mapping(data: dict[str, Any], base_dir: Path, *, path: Path | No
         raise ConfigError("", "a claims file must be a table")
     for key in data:
         if key not in _TOP_KEYS:
-            raise _unknown(key, _TOP_KEYS, "claims-file key")
+            from .config import wrong_file_hint
+
+            err = _unknown(key, _TOP_KEYS, "claims-file key")
+            raise ConfigError(err.key, err.reason + wrong_file_hint(data, "claims"))
     sweep_spec = data.get("sweep")
     if isinstance(sweep_spec, str):
         try:

@@ -817,7 +817,9 @@ def experiment_from_mapping(
         if key not in known:
             close = difflib.get_close_matches(key, known, n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ConfigError(key, f"unknown section{hint}; allowed: {', '.join(known)}")
+            raise ConfigError(
+                key, f"unknown section{hint}; allowed: {', '.join(known)}{wrong_file_hint(data, 'experiment')}"
+            )
 
     def build(name: str, value: Any) -> Any:
         if name == "road":
@@ -925,6 +927,29 @@ def apply_overrides(data: dict[str, Any], overrides: list[tuple[str, Any]], *, s
 
     defaults = {"controller": DEFAULT_TYPE, "road": RoadConfig.type, "road.segments.*": RoadConfig.type}
     return configtools.apply_overrides(data, overrides, defaults, share=share)
+
+
+def wrong_file_hint(data: dict[str, Any], this: str) -> str:
+    """What a file given to the wrong command is: ``"; it is a sweep file: run it with tsfnn batch"`` when every
+    top-level key of ``data`` is a key of another kind of file than ``this`` (``"experiment"``, ``"sweep"`` or
+    ``"claims"``: the files of ``tsfnn run``, ``tsfnn batch`` and ``tsfnn check``), else ``""``. Appended to the
+    one line that names the first unknown key."""
+    from .batch.sweep import _SWEEP_KEYS
+    from .claims import _TOP_KEYS
+
+    kinds = {
+        "experiment": (
+            {f.name for f in dataclasses.fields(ExperimentConfig)} | {PROVENANCE},
+            "an experiment: run it with tsfnn run",
+        ),
+        "sweep": (set(_SWEEP_KEYS), "a sweep file: run it with tsfnn batch"),
+        "claims": (set(_TOP_KEYS), "a claims file: judge it with tsfnn check"),
+    }
+    keys = set(data)
+    for kind, (allowed, what) in kinds.items():
+        if kind != this and keys and keys <= allowed:
+            return f"; it is {what}"
+    return ""
 
 
 def load_experiment(path: str | Path, overrides: list[str] | None = None) -> ExperimentConfig:

@@ -12,7 +12,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
-from ..config import ConfigError, ExperimentConfig, apply_overrides, experiment_from_mapping, read_toml, to_mapping
+from ..config import (
+    ConfigError,
+    ExperimentConfig,
+    apply_overrides,
+    experiment_from_mapping,
+    read_toml,
+    to_mapping,
+    wrong_file_hint,
+)
 from ..configtools import config_hash, mapping_hash
 from ..progress import Progress
 from ..road import RoadConfig
@@ -203,7 +211,8 @@ def sweep_from_mapping(
         raise ConfigError("", "a sweep must be a table")
     for key in data:
         if key not in _SWEEP_KEYS:
-            raise _unknown(key, _SWEEP_KEYS, "sweep key")
+            err = _unknown(key, _SWEEP_KEYS, "sweep key")
+            raise ConfigError(err.key, err.reason + wrong_file_hint(data, "sweep"))
     if "base" not in data:
         raise ConfigError("base", "missing: the experiment file the cases start from (relative to the sweep file)")
     if not isinstance(data["base"], str):
