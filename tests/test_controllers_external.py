@@ -164,7 +164,7 @@ BAD = {
         'type = "m:X"\nlambda = 2.0',
         "class X:\n    def __init__(self, p, plant, T): pass\n    def compute(self, t, x, u): return 0.0",
         "controller.lambda",
-        "not a Python keyword",
+        "not a Python keyword: m:X has no nested Config dataclass, so each key is an attribute of its params",
     ),
     "a non-finite parameter of a class without Config": (
         'type = "m:X"\ngains = [1.0, nan]',

@@ -320,7 +320,11 @@ def controller_config_from_mapping(
     if spec.mapping_params:
         for key, value in data.items():
             if not key.isidentifier() or keyword.iskeyword(key):
-                raise ConfigError(f"{prefix}.{key}", "must be a name (letters, digits, _) that is not a Python keyword")
+                raise ConfigError(
+                    f"{prefix}.{key}",
+                    "must be a name (letters, digits, _) that is not a Python keyword: "
+                    f"{type_name} has no nested Config dataclass, so each key is an attribute of its params",
+                )
             if not _finite(value):  # as every number of tsfnn's own sections; a batch's case files are JSON
                 raise ConfigError(f"{prefix}.{key}", f"must be finite, got {value!r}")
         return _mapping_config(type_name, tuple(data))(**data)
