@@ -191,3 +191,19 @@ def test_a_file_given_to_the_wrong_command_is_named_with_the_command_that_reads_
     # a file of the right kind with an unknown key gets no hint
     assert cli(["run", str(PAPER), "--out", str(tmp_path / "r"), "--set", "nosuch.key=1", "--quiet"]) == 2
     assert capsys.readouterr().err.strip().endswith("vehicle, metrics")
+
+
+def test_a_batch_ends_with_one_line_saying_where_it_wrote_and_what_finished(tmp_path, capsys):
+    from tsfnn.cli import main as cli
+
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(
+        f'base = "{PAPER.as_posix()}"\n[set]\n"sim.duration" = 0.05\n'
+        '[grid]\n"controller.type" = ["passive", "skyhook"]\n'
+    )
+    out = tmp_path / "b"
+    assert cli(["batch", str(sweep), "--out", str(out), "--workers", "1"]) == 0
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last.startswith(f"wrote {out}: 2 cases finished (0 failed) in ") and f"`tsfnn report {out}`" in last
+    assert cli(["batch", str(sweep), "--out", str(tmp_path / "q"), "--workers", "1", "--quiet"]) == 0
+    assert capsys.readouterr().err == ""

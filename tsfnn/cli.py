@@ -317,6 +317,14 @@ def _cmd_batch(args) -> int:
         accept_changed_module=args.accept_changed_module,
         **({} if args.pack is None else {"pack": args.pack}),
     )
+    if not args.quiet and not result.interrupted:  # as tsfnn run's last line: where, what, and what next
+        skipped = f", {result.skipped} skipped (finished before)" if result.skipped else ""
+        lost = f", {result.lost} lost (--resume runs them)" if result.lost else ""
+        print(
+            f"wrote {args.out}: {result.done} cases finished ({result.failed} failed){skipped}{lost} in"
+            f" {result.elapsed_s:.3g} s; `tsfnn report {args.out}` tabulates them",
+            file=sys.stderr,
+        )
     return result.exit_code  # 130 interrupted, 4 some cases failed, 1 some lost (resume), else 0
 
 
