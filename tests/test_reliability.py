@@ -581,9 +581,9 @@ def test_cli_bad_paths_are_one_line_exit_2(tmp_path, capsys):
     S = ["--quiet", "--set", "sim.duration=0.01", "--set", "controller.type=passive"]
     cases = [
         (["run", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o"), *S], "file not found"),
-        (["run", str(tmp_path / "adir.toml"), "--out", str(tmp_path / "o"), *S], "cannot read: IsADirectoryError"),
-        (["run", str(binary), "--out", str(tmp_path / "o"), *S], "cannot read: UnicodeDecodeError"),
-        (["run", str(afile / "x.toml"), "--out", str(tmp_path / "o"), *S], "cannot read: NotADirectoryError"),
+        (["run", str(tmp_path / "adir.toml"), "--out", str(tmp_path / "o"), *S], "is a folder, not a file"),
+        (["run", str(binary), "--out", str(tmp_path / "o"), *S], "cannot read: not UTF-8 text"),
+        (["run", str(afile / "x.toml"), "--out", str(tmp_path / "o"), *S], "cannot read: Not a directory"),
         (["run", str(bad_toml), "--out", str(tmp_path / "o"), *S], "invalid TOML"),
         (["run", str(PAPER), "--out", str(afile), *S], "--out: " + str(afile) + " exists and is not a folder"),
         (["run", str(PAPER), "--out", str(afile / "sub"), *S], "is a file"),

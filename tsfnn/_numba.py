@@ -705,7 +705,10 @@ def compiling(dispatcher, *args):
     if not _ANNOUNCED[0] and not _cached(dispatcher, tuple(numba.typeof(a) for a in args)):
         _ANNOUNCED[0] = True
         print(
-            "tsfnn: compiling the controller kernels once, about 10 s (cached afterwards)", file=sys.stderr, flush=True
+            "tsfnn: compiling the loop for this vehicle and controller kind, 10-25 s, once per install (cached on "
+            "disk afterwards)",
+            file=sys.stderr,
+            flush=True,
         )
     try:
         yield

@@ -262,8 +262,14 @@ def read_toml(path: Path) -> dict[str, Any]:
         text = path.read_text()
     except FileNotFoundError:
         raise ConfigError(str(path), "file not found") from None
-    except (OSError, UnicodeDecodeError) as err:  # a folder, no permission, a file as a folder on the path, ...
-        raise ConfigError(str(path), f"cannot read: {err.__class__.__name__}") from None
+    except IsADirectoryError:
+        raise ConfigError(str(path), "is a folder, not a file") from None
+    except PermissionError:
+        raise ConfigError(str(path), "cannot read: permission denied") from None
+    except UnicodeDecodeError:
+        raise ConfigError(str(path), "cannot read: not UTF-8 text (a TOML file is)") from None
+    except OSError as err:  # a file as a folder on the path, ...
+        raise ConfigError(str(path), f"cannot read: {err.strerror or err.__class__.__name__}") from None
     try:
         return check_nesting(tomllib.loads(text), str(path))
     except tomllib.TOMLDecodeError as err:
