@@ -59,6 +59,7 @@ import numpy as np
 
 from . import markdown
 from .configtools import ConfigError, read_toml
+from .input_files import CLAIMS_KEYS
 
 __all__ = [
     "Claim",
@@ -83,7 +84,6 @@ SEED = 20_24
 
 RELATIONS = ("<", "<=", ">", ">=", "within")
 FAILED = ("inconclusive", "fails", "ignore")
-_TOP_KEYS = ("sweep", "confidence", "claim")
 _CLAIM_KEYS = (
     "id",
     "text",
@@ -237,10 +237,10 @@ def claims_from_mapping(data: dict[str, Any], base_dir: Path, *, path: Path | No
     if not isinstance(data, dict):
         raise ConfigError("", "a claims file must be a table")
     for key in data:
-        if key not in _TOP_KEYS:
+        if key not in CLAIMS_KEYS:
             from .config import wrong_file_hint
 
-            err = _unknown(key, _TOP_KEYS, "claims-file key")
+            err = _unknown(key, CLAIMS_KEYS, "claims-file key")
             raise ConfigError(err.key, err.reason + wrong_file_hint(data, "claims"))
     sweep_spec = data.get("sweep")
     if isinstance(sweep_spec, str):

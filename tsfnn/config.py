@@ -934,16 +934,15 @@ def wrong_file_hint(data: dict[str, Any], this: str) -> str:
     top-level key of ``data`` is a key of another kind of file than ``this`` (``"experiment"``, ``"sweep"`` or
     ``"claims"``: the files of ``tsfnn run``, ``tsfnn batch`` and ``tsfnn check``), else ``""``. Appended to the
     one line that names the first unknown key."""
-    from .batch.sweep import _SWEEP_KEYS
-    from .claims import _TOP_KEYS
+    from .input_files import CLAIMS_KEYS, SWEEP_KEYS
 
     kinds = {
         "experiment": (
             {f.name for f in dataclasses.fields(ExperimentConfig)} | {PROVENANCE},
             "an experiment: run it with tsfnn run",
         ),
-        "sweep": (set(_SWEEP_KEYS), "a sweep file: run it with tsfnn batch"),
-        "claims": (set(_TOP_KEYS), "a claims file: judge it with tsfnn check"),
+        "sweep": (set(SWEEP_KEYS), "a sweep file: run it with tsfnn batch"),
+        "claims": (set(CLAIMS_KEYS), "a claims file: judge it with tsfnn check"),
     }
     keys = set(data)
     for kind, (allowed, what) in kinds.items():

@@ -22,6 +22,7 @@ from ..config import (
     wrong_file_hint,
 )
 from ..configtools import config_hash, mapping_hash
+from ..input_files import SWEEP_KEYS
 from ..progress import Progress
 from ..road import RoadConfig
 
@@ -49,20 +50,6 @@ MAX_CASES = 100_000
 #: A sweep of at least this many cases shows a progress bar while it is validated (``progress``).
 PROGRESS_MIN_CASES = 1000
 
-_SWEEP_KEYS = (
-    "base",
-    "name",
-    "description",
-    "set",
-    "grid",
-    "zip",
-    "cases",
-    "seeds",
-    "repeats",
-    "seed_keys",
-    "keep",
-    "case_timeout_s",
-)
 
 #: Per-case keys besides overrides.
 _CASE_KEYS = ("name", "grid", "keep")
@@ -210,8 +197,8 @@ def sweep_from_mapping(
     if not isinstance(data, dict):
         raise ConfigError("", "a sweep must be a table")
     for key in data:
-        if key not in _SWEEP_KEYS:
-            err = _unknown(key, _SWEEP_KEYS, "sweep key")
+        if key not in SWEEP_KEYS:
+            err = _unknown(key, SWEEP_KEYS, "sweep key")
             raise ConfigError(err.key, err.reason + wrong_file_hint(data, "sweep"))
     if "base" not in data:
         raise ConfigError("base", "missing: the experiment file the cases start from (relative to the sweep file)")
