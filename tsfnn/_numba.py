@@ -47,7 +47,6 @@ the loop is cached on disk like the kernel (a ctypes function pointer would forb
 from __future__ import annotations
 
 import ctypes
-import glob
 import os
 import sys
 import time
@@ -494,20 +493,15 @@ def _bind_mj_step() -> None:
     if not (hasattr(mujoco.MjModel, "_address") and hasattr(mujoco.MjData, "_address")):  # pragma: no cover
         _BINDING.reason = f"mujoco {mujoco.__version__} does not expose the struct addresses (_address)"
         return
-    here = os.path.dirname(mujoco.__file__)
-    found = [
-        p for pat in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll") for p in sorted(glob.glob(f"{here}/{pat}"))
-    ]
-    if not found:  # pragma: no cover - depends on the platform
-        _BINDING.reason = "the MuJoCo library was not found next to the mujoco package"
-        return
+    from .mujoco_library import library
+
     try:
-        lib = ctypes.CDLL(found[0], mode=getattr(os, "RTLD_NOLOAD", 0) | getattr(os, "RTLD_LAZY", 1))
+        lib = library()
         import llvmlite.binding as llvm
 
         llvm.add_symbol("mj_step", ctypes.cast(lib.mj_step, ctypes.c_void_p).value)
     except (OSError, AttributeError, ImportError) as err:  # pragma: no cover - depends on the platform
-        _BINDING.reason = f"cannot bind mj_step from {found[0]}: {err}"
+        _BINDING.reason = f"cannot bind mj_step from the MuJoCo library: {err}"
         return
     _BINDING.ok = True
 

@@ -451,13 +451,13 @@ class SimulationPack:
 
     def run(self, progress: Callable[[float], None] | None = None) -> None:
         """Every row of every case (or up to its stop); ``progress`` as :meth:`tsfnn.sim.Simulation.run`'s."""
-        from .sim import one_blas_thread
+        from .sim import stepping
 
         n = self.sims[0].n_rows
         step = max(1, n // 100) if progress is not None else n
         if progress is not None:
             progress(0.0)
-        with one_blas_thread():
+        with stepping():
             while not self.done:
                 self.run_chunk(self.k + step)
                 if progress is not None and self.k < n:

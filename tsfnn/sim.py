@@ -62,6 +62,7 @@ import operator
 import struct
 import sys
 import time as _time
+from contextlib import contextmanager
 from typing import Callable
 
 import mujoco
@@ -298,7 +299,7 @@ class Simulation:
         step = max(1, n // 100) if progress is not None else n
         if progress is not None:
             progress(0.0)
-        with one_blas_thread():
+        with stepping():
             while not self.done:
                 self.run_chunk(self.k, self.k + step)
                 if progress is not None and self.k < n:
@@ -498,6 +499,17 @@ def check_memory(config: ExperimentConfig, n_signals: int = 0) -> None:
             f"{config.sim.duration:g} s is {rows} rows x {columns} columns x 8 bytes = {need / 1e9:.3g} GB of "
             f"trajectory, more than the {available / 1e9:.3g} GB of memory available here; shorten it",
         )
+
+
+@contextmanager
+def stepping():
+    """The context every run steps in (:meth:`Simulation.run`, :meth:`tsfnn.pack.SimulationPack.run`): BLAS on one
+    thread (:func:`one_blas_thread`) and MuJoCo's stage timers off
+    (:func:`tsfnn.mujoco_library.stage_timers_off`), both restored after."""
+    from .mujoco_library import stage_timers_off
+
+    with one_blas_thread(), stage_timers_off():
+        yield
 
 
 def one_blas_thread():
