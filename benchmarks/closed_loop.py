@@ -4,6 +4,7 @@
 
 Prints steps per second of
   * the bare loop: write the road joint (qpos, qvel) and ``mj_step``, nothing else (same model, RK4, 0.5 ms);
+  * the same bare loop with MuJoCo's stage timers off (``tsfnn.mujoco_library.stage_timers_off``: as a run steps);
   * the same bare loop compiled (numba, ``mj_step`` called from C: the physics alone, for reference);
   * ``tsfnn.sim.simulate`` with each controller (whole run: road sampling, logging, F_z, everything), the T-S FNN
     grid both in its compiled loop (the default with numba, ``tsfnn._numba.closed_loop``) and in the Python loop;
@@ -149,6 +150,14 @@ def _table(base, repeats: int, durations) -> float:
     bare_loop_s(base)  # warm-up
     bare = best(lambda: bare_loop_s(base), repeats)
     _row("bare mj_step loop (20 s)", n, bare, bare)
+    from tsfnn.mujoco_library import stage_timers_off
+
+    bares, untimed = [], []
+    for _ in range(repeats):  # alternated with the bare loop as the bindings run it (their clock timing each stage)
+        bares.append(bare_loop_s(base))
+        with stage_timers_off():
+            untimed.append(bare_loop_s(base))
+    _row("bare loop, MuJoCo's stage timers off (20 s)", n, min(bares), min(untimed), "   (as a run steps)")
     if bare_compiled_s(base) is not None:  # (compiles it)
         bares, compiled = [], []
         for _ in range(repeats):  # alternated with the Python bare loop, as the rows below
