@@ -76,9 +76,10 @@ PACK_MIN_ROWS = 100_000
 """The fewest case-rows a batch's pack steps by default (``tsfnn batch`` without ``--pack``): fewer, and its cases
 run alone. A pack's set-up in a worker process is at most 0.1 s for a kind's first pack (its typed lists and the
 loop for them, from the disk cache; its model) and 0.25 s more for a process's first pack of a Python controller
-(numba compiles the loop's call into Python in each process); it is paid back at about 5 us a case-row (the
-passive car: 8.9 us a row alone, 3.5 in a pack of 8, 3.1 in one of 16: ``benchmarks/pack.py --loop``), so from
-about 100,000 case-rows: two and a half 20 s paper cases. An explicit ``--pack K`` packs whatever the length."""
+(numba compiles the loop's call into Python in each process); it is paid back at about 2 us a case-row (the
+passive car: 5.3 us a row alone, 3.4 in a pack of 8, 3.2 in one of 16: ``benchmarks/pack.py --loop``), so from
+50,000 case-rows for a closed-form law to 170,000 for a Python controller's first pack; 100,000 is two and a half
+20 s paper cases. An explicit ``--pack K`` packs whatever the length."""
 
 
 def prefix(k: int) -> str:
