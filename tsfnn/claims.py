@@ -58,7 +58,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from . import markdown
-from .configtools import ConfigError, read_toml
+from .configtools import ConfigError, read_toml, unknown_key
 from .input_files import CLAIMS_KEYS
 
 __all__ = [
@@ -240,8 +240,7 @@ def claims_from_mapping(data: dict[str, Any], base_dir: Path, *, path: Path | No
         if key not in CLAIMS_KEYS:
             from .config import wrong_file_hint
 
-            err = _unknown(key, CLAIMS_KEYS, "claims-file key")
-            raise ConfigError(err.key, err.reason + wrong_file_hint(data, "claims"))
+            raise unknown_key(key, CLAIMS_KEYS, "claims-file key", wrong_file_hint(data, "claims"))
     sweep_spec = data.get("sweep")
     if isinstance(sweep_spec, str):
         try:
@@ -278,12 +277,6 @@ def claims_from_mapping(data: dict[str, Any], base_dir: Path, *, path: Path | No
     return out
 
 
-def _unknown(key: str, allowed: Sequence[str], what: str) -> ConfigError:
-    close = difflib.get_close_matches(key.rsplit(".", 1)[-1], allowed, n=1)
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
-    return ConfigError(key, f"unknown {what}{hint}; allowed: {', '.join(allowed)}")
-
-
 def _number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
@@ -295,7 +288,7 @@ def _claim(t: dict[str, Any], i: int) -> Claim:
     key = f"claim.{cid}"
     for k in t:
         if k not in _CLAIM_KEYS:
-            raise _unknown(f"{key}.{k}", _CLAIM_KEYS, "claim key")
+            raise unknown_key(f"{key}.{k}", _CLAIM_KEYS, "claim key")
     for k in ("text", "metric"):
         if not isinstance(t.get(k), str) or not t[k].strip():
             raise ConfigError(f"{key}.{k}", f"must be a non-empty string, got {t.get(k)!r}")
@@ -501,7 +494,7 @@ def pair_rows(
         for k in sel:
             if not _known(k, columns):
                 cols = sorted(c for c in columns if not c.startswith("metric:") and c not in ("error", "wall_s"))
-                raise _unknown(f"{key}.{name}.{k}", cols, "column")
+                raise unknown_key(f"{key}.{name}.{k}", cols, "column")
     pkeys = pair_keys(claim, override_keys)
     for k in pkeys:
         if not _known(k, columns):

@@ -13,7 +13,6 @@ Every check raises :class:`ConfigError` whose message names the dotted key and t
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import json
 import math
 from dataclasses import dataclass, field
@@ -33,6 +32,7 @@ from .configtools import (
     require_positive,
     to_mapping,
     toml_value,
+    unknown_key,
 )
 
 __all__ = [
@@ -815,11 +815,7 @@ def experiment_from_mapping(
     known = [f.name for f in dataclasses.fields(ExperimentConfig)]
     for key in data:
         if key not in known:
-            close = difflib.get_close_matches(key, known, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise ConfigError(
-                key, f"unknown section{hint}; allowed: {', '.join(known)}{wrong_file_hint(data, 'experiment')}"
-            )
+            raise unknown_key(key, known, "section", wrong_file_hint(data, "experiment"))
 
     def build(name: str, value: Any) -> Any:
         if name == "road":

@@ -24,6 +24,7 @@ from typing import Any, Literal, get_args, get_origin
 
 __all__ = [
     "ConfigError",
+    "unknown_key",
     "require",
     "require_positive",
     "coerce",
@@ -240,6 +241,16 @@ MAX_NESTING = 32
 
 def nesting_error(where: str) -> ConfigError:
     return ConfigError(where, f"nested deeper than {MAX_NESTING} tables or arrays (no tsfnn file is)")
+
+
+def unknown_key(key: str, allowed, what: str = "key", then: str = "") -> ConfigError:
+    """The one-line error of an unknown ``key`` of a file's table: the nearest of ``allowed`` to its last dotted part
+    suggested, the allowed ones listed, and ``then`` after them (what the file is instead:
+    :func:`tsfnn.config.wrong_file_hint`)."""
+    allowed = list(allowed)
+    close = difflib.get_close_matches(key.rsplit(".", 1)[-1], allowed, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return ConfigError(key, f"unknown {what}{hint}; allowed: {', '.join(allowed)}{then}")
 
 
 def check_nesting(value: Any, where: str) -> Any:

@@ -5,12 +5,11 @@ The file format is in the docstring of :mod:`tsfnn.batch`.
 
 from __future__ import annotations
 
-import difflib
 import itertools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 from ..config import (
     ConfigError,
@@ -21,7 +20,7 @@ from ..config import (
     to_mapping,
     wrong_file_hint,
 )
-from ..configtools import config_hash, mapping_hash
+from ..configtools import config_hash, mapping_hash, unknown_key
 from ..input_files import SWEEP_KEYS
 from ..progress import Progress
 from ..road import RoadConfig
@@ -94,13 +93,6 @@ class Sweep:
 def case_id(config: ExperimentConfig) -> str:
     """A stable 16-hex-digit id of a resolved configuration: :func:`tsfnn.configtools.config_hash`."""
     return config_hash(config)
-
-
-def _unknown(key: str, allowed: Iterable[str], what: str = "key") -> ConfigError:
-    allowed = list(allowed)
-    close = difflib.get_close_matches(key.rsplit(".", 1)[-1], allowed, n=1)
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
-    return ConfigError(key, f"unknown {what}{hint}; allowed: {', '.join(allowed)}")
 
 
 def _flatten(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -198,8 +190,7 @@ def sweep_from_mapping(
         raise ConfigError("", "a sweep must be a table")
     for key in data:
         if key not in SWEEP_KEYS:
-            err = _unknown(key, SWEEP_KEYS, "sweep key")
-            raise ConfigError(err.key, err.reason + wrong_file_hint(data, "sweep"))
+            raise unknown_key(key, SWEEP_KEYS, "sweep key", wrong_file_hint(data, "sweep"))
     if "base" not in data:
         raise ConfigError("base", "missing: the experiment file the cases start from (relative to the sweep file)")
     if not isinstance(data["base"], str):
