@@ -39,6 +39,7 @@ import numpy as np
 
 from .config import axle_of
 from .linear_model import state_matrix
+from .plant import COEFFICIENTS
 from .trajectory import Divergence, Trajectory
 from .vehicles import vehicle_matrices
 
@@ -195,16 +196,14 @@ def vehicle_stiffest_mode(plant, config) -> tuple[float, tuple[str, ...]]:
     ``[suspension]`` values), bump_stiffness added to K_a and bump_damping to C_a (the module docstring; the
     damping as in :func:`stiffest_mode`)."""
     stop_corners = tuple(c for c, on in zip(plant.corner_names, plant.corner_stops) if on)
-    if stop_corners:
-        K_a, C_a, K_t, C_t = np.asarray(plant.coefficient_vector(), float).reshape(-1, 4).T.copy()
-        for i, c in enumerate(plant.corner_names):
-            if c in stop_corners:
-                stop = config.suspension.at_corner(c)
-                K_a[i] += stop.bump_stiffness
-                C_a[i] += stop.bump_damping
-        A, _, _ = vehicle_matrices(plant.mass_diag, plant.J_a, plant.J_u, K_a, C_a, K_t, C_t)
-    else:
-        A, _, _ = plant.linear_model()
+
+    def engaged(c: str, key: str) -> float:  # the coefficient in force at corner c, its stop's added where it has one
+        added = {"K_a": "bump_stiffness", "C_a": "bump_damping"}.get(key) if c in stop_corners else None
+        value = plant.coefficients[c][key]
+        return value + getattr(config.suspension.at_corner(c), added) if added else value
+
+    coef = [np.array([engaged(c, k) for c in plant.corner_names]) for k in COEFFICIENTS]
+    A, _, _ = vehicle_matrices(plant.mass_diag, plant.J_a, plant.J_u, *coef)  # as plant.linear_model() builds it
     with np.errstate(all="ignore"):
         eig = np.linalg.eigvals(A) if np.all(np.isfinite(A)) else np.array([np.inf])
     return float(np.max(np.abs(eig))), stop_corners

@@ -38,6 +38,7 @@ import mujoco
 import numpy as np
 
 from .numba_switch import NUMBA
+from .vehicle_interface import CORNERS, vehicle_type
 
 __all__ = [
     "DEFAULT_PACK",
@@ -245,8 +246,7 @@ def pack_key(config) -> tuple:
     from .plant import history_samples
 
     s, c, a = config.sim, config.controller, config.actuator
-    vehicle = config.vehicle.type if config.vehicle is not None else "quarter_car"
-    from .config import CORNERS
+    vehicle = vehicle_type(config)
 
     corners = CORNERS.get(vehicle, ("",))  # each corner's actuator its axle's (the quarter car's: the section)
     lags = tuple(a.at_corner(c).time_constant > 0 for c in corners)
@@ -262,10 +262,7 @@ def pack_capacity(config) -> int | None:
     with a contact or rolling tire (31 quarter cars, 15 half cars, 7 full cars), else None (no limit)."""
     if config.tire.model not in ("contact", "rolling"):
         return None
-    from .config import CORNERS
-
-    vehicle = config.vehicle.type if config.vehicle is not None else "quarter_car"
-    return CONTACT_BITS // len(CORNERS.get(vehicle, ("",)))  # a contact bit per wheel
+    return CONTACT_BITS // len(CORNERS.get(vehicle_type(config), ("",)))  # a contact bit per wheel
 
 
 class SimulationPack:
