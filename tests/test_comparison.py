@@ -10,6 +10,7 @@ import textwrap
 
 import numpy as np
 import pytest
+from test_recording import TIRES, tire_case  # the rolling-tire drawing tests' case
 
 from tsfnn.batch import case_id, load_sweep, run_batch
 from tsfnn.case_labels import case_labels, run_label
@@ -473,15 +474,8 @@ def rolling_compared(tmp_path_factory):
     tire, 0.6 s, and their comparison (``tsfnn compare``) at full rate and at --max-rate 100."""
     root = tmp_path_factory.mktemp("rolling")
     runs = []
-    for tire in ({"model": "rolling", "radius": 0.25}, {"model": "contact"}):
-        config = experiment_from_mapping(
-            {
-                "sim": {"duration": 0.6, "initial_state": [0.0] * 4},
-                "controller": {"type": "passive"},
-                "tire": tire,
-                "road": ROCK,
-            }
-        )
+    for tire in TIRES:
+        config = tire_case(tire, ROCK)
         traj = simulate(config)
         write_run(traj, config, root / tire["model"], record=False, figures=False)
         runs.append((root / tire["model"], config, traj))

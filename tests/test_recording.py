@@ -273,20 +273,29 @@ ROCK_AND_POTHOLE = {  # the paper's 3 cm raised-cosine rock (0.3 m) and 3 cm pot
 }
 
 
+#: The two tires the rolling-tire drawing tests compare: the rolling one at R = 0.25 m, and the contact one.
+TIRES = ({"model": "rolling", "radius": 0.25}, {"model": "contact"})
+
+
+def tire_case(tire: dict, road: dict):
+    """The passive quarter car from rest over ``road`` with ``tire``, 0.6 s (here and in tests/test_comparison.py)."""
+    return experiment_from_mapping(
+        {
+            "sim": {"duration": 0.6, "initial_state": [0.0] * 4},
+            "controller": {"type": "passive"},
+            "tire": tire,
+            "road": road,
+        }
+    )
+
+
 @pytest.fixture(scope="module")
 def rolling_runs(tmp_path_factory):
     """The passive quarter car over the rock and the pothole with the rolling tire (R = 0.25 m) and the contact
     tire, 0.6 s, recorded and read back."""
     out = {}
-    for tire in ({"model": "rolling", "radius": 0.25}, {"model": "contact"}):
-        config = experiment_from_mapping(
-            {
-                "sim": {"duration": 0.6, "initial_state": [0.0] * 4},
-                "controller": {"type": "passive"},
-                "tire": tire,
-                "road": ROCK_AND_POTHOLE,
-            }
-        )
+    for tire in TIRES:
+        config = tire_case(tire, ROCK_AND_POTHOLE)
         traj = simulate(config)
         path = write_recording(traj, config, tmp_path_factory.mktemp(tire["model"]) / "recording.rrd")
         out[tire["model"]] = (config, traj, _read(path)[0])
